@@ -1,0 +1,1 @@
+"""dexforge dashboard."""

@@ -1,0 +1,1 @@
+"""The batched tabletop grasping environment on Newton/Warp."""
