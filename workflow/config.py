@@ -1,0 +1,240 @@
+"""Configs: nested dataclasses filled from a named preset or a user TOML/YAML file.
+
+A config file names its pipeline and fills the pipeline's config dataclass (the annotation of
+`build`'s first parameter):
+
+    pipeline = "workflow.pipelines.unidexgrasp:build"   # "module:function"
+    preset = "small"                                    # optional: start from a preset
+    [ppo]
+    iterations = 20
+
+`workflow run smoke` loads `workflow/presets/smoke.toml`. Unknown keys and values of the wrong
+type are errors naming the key path and the valid keys or choices. `--set ppo.iterations=5`
+overrides one value (parsed as a TOML value).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import enum
+import importlib
+import inspect
+import tomllib
+import types
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+PRESETS_DIR = Path(__file__).resolve().parent / "presets"
+RESERVED = ("pipeline", "preset")
+
+
+class ConfigError(ValueError):
+    """A bad config: the message names the key path and the valid choices."""
+
+
+@dataclass
+class LoadedConfig:
+    name: str
+    """The preset name or the file path given on the command line."""
+    pipeline: str
+    """"module:function" of the pipeline's `build(cfg, g)`."""
+    build: Callable
+    cfg: Any
+    """The filled config dataclass."""
+
+
+def list_presets() -> list[str]:
+    return sorted(p.stem for p in PRESETS_DIR.glob("*.toml"))
+
+
+def _read_file(path: Path) -> dict:
+    try:
+        if path.suffix == ".toml":
+            data = tomllib.loads(path.read_text())
+        elif path.suffix in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(path.read_text()) or {}
+        else:
+            raise ConfigError(f"config file {path}: use a .toml, .yaml or .yml file")
+    except (tomllib.TOMLDecodeError, ValueError) as e:
+        if isinstance(e, ConfigError):
+            raise
+        raise ConfigError(f"config file {path} does not parse: {e}") from None
+    except Exception as e:  # yaml errors
+        raise ConfigError(f"config file {path} does not parse: {e}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {path} must hold a table/mapping at top level")
+    return data
+
+
+def _locate(spec: str) -> Path:
+    p = Path(spec)
+    if p.suffix in (".toml", ".yaml", ".yml") or p.exists():
+        if not p.is_file():
+            raise ConfigError(f"config file {spec} does not exist")
+        return p
+    preset = PRESETS_DIR / f"{spec}.toml"
+    if not preset.is_file():
+        raise ConfigError(f"unknown preset {spec!r}; presets: {', '.join(list_presets()) or '(none)'} "
+                          f"(or give a .toml/.yaml file)")
+    return preset
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _load_raw(spec: str, chain: tuple[str, ...] = ()) -> dict:
+    path = _locate(spec)
+    if str(path.resolve()) in chain:
+        raise ConfigError(f"config {spec}: presets include each other in a cycle")
+    data = _read_file(path)
+    base = data.pop("preset", None)
+    if base is not None:
+        if not isinstance(base, str):
+            raise ConfigError(f"config {spec}: 'preset' must be a preset name")
+        data = _merge(_load_raw(base, chain + (str(path.resolve()),)), data)
+    return data
+
+
+def _set_override(data: dict, assignment: str) -> None:
+    if "=" not in assignment:
+        raise ConfigError(f"--set {assignment!r}: write KEY.PATH=VALUE")
+    path, text = assignment.split("=", 1)
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text
+    *parents, leaf = path.strip().split(".")
+    d = data
+    for p in parents:
+        d = d.setdefault(p, {})
+        if not isinstance(d, dict):
+            raise ConfigError(f"--set {assignment!r}: {p} is not a table")
+    d[leaf] = value
+
+
+def load_pipeline(spec: str) -> tuple[Callable, type]:
+    """`build` and its config dataclass from "module:function"."""
+    if not isinstance(spec, str) or spec.count(":") != 1:
+        raise ConfigError(f"pipeline {spec!r}: write it as \"module:function\"")
+    mod_name, fn_name = spec.split(":")
+    try:
+        mod = importlib.import_module(mod_name)
+    except ImportError as e:
+        raise ConfigError(f"pipeline {spec!r}: module {mod_name} does not import ({e})") from e
+    fn = getattr(mod, fn_name, None)
+    if not callable(fn):
+        raise ConfigError(f"pipeline {spec!r}: {mod_name} has no function {fn_name}")
+    first = next(iter(inspect.signature(fn).parameters), None)
+    cls = typing.get_type_hints(fn).get(first) if first else None
+    if cls is None or not dataclasses.is_dataclass(cls):
+        raise ConfigError(f"pipeline {spec!r}: annotate build's first parameter with its config dataclass")
+    return fn, cls
+
+
+def load_config(spec: str, overrides: list[str] | tuple[str, ...] = ()) -> LoadedConfig:
+    """Load a preset name or a TOML/YAML file into the named pipeline's config dataclass."""
+    data = _load_raw(spec)
+    for o in overrides:
+        _set_override(data, o)
+    pipeline = data.pop("pipeline", None)
+    if pipeline is None:
+        raise ConfigError(f"config {spec} names no pipeline; add pipeline = \"module:function\"")
+    build, cls = load_pipeline(pipeline)
+    return LoadedConfig(spec, pipeline, build, from_dict(cls, data))
+
+
+def _fmt(v: Any) -> str:
+    return f"{type(v).__name__} {v!r}"
+
+
+def from_dict(cls: type, data: Any, path: str = "") -> Any:
+    """An instance of dataclass `cls` from `data`, strictly checked."""
+    where = f"config key {path!r}" if path else "config"
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where} must be a table of {cls.__name__} fields, got {_fmt(data)}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    allowed = [k for k in fields if not (path == "" and k in RESERVED)]
+    kwargs = {}
+    for k, v in data.items():
+        sub = f"{path}.{k}" if path else k
+        if k not in fields:
+            near = difflib.get_close_matches(k, allowed, n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise ConfigError(f"unknown config key {sub!r}{hint}; valid keys"
+                              f"{' under ' + repr(path) if path else ''}: {', '.join(allowed)}")
+        kwargs[k] = _coerce(hints[k], v, sub)
+    return cls(**kwargs)
+
+
+def _coerce(tp: Any, v: Any, path: str) -> Any:
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    bad = f"config key {path!r}"
+    if tp is Any:
+        return v
+    if dataclasses.is_dataclass(tp):
+        return from_dict(tp, v, path)
+    if origin is typing.Literal:
+        if v not in args:
+            raise ConfigError(f"{bad} is {v!r}; valid choices: {', '.join(map(repr, args))}")
+        return v
+    if origin in (typing.Union, types.UnionType):
+        if v is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _coerce(a, v, path)
+            except ConfigError as e:
+                errors.append(str(e))
+        raise ConfigError(f"{bad} = {v!r} fits none of the allowed types: " + " | ".join(errors))
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        for m in tp:
+            if v in (m.value, m.name):
+                return m
+        raise ConfigError(f"{bad} is {v!r}; valid choices: {', '.join(repr(m.value) for m in tp)}")
+    if tp is bool:
+        if not isinstance(v, bool):
+            raise ConfigError(f"{bad} must be true or false, got {_fmt(v)}")
+        return v
+    if tp is int:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ConfigError(f"{bad} must be an integer, got {_fmt(v)}")
+        return v
+    if tp is float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ConfigError(f"{bad} must be a number, got {_fmt(v)}")
+        return float(v)
+    if tp is str:
+        if not isinstance(v, str):
+            raise ConfigError(f"{bad} must be a string, got {_fmt(v)}")
+        return v
+    if origin in (list, tuple):
+        if not isinstance(v, (list, tuple)):
+            raise ConfigError(f"{bad} must be a list, got {_fmt(v)}")
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            if len(v) != len(args):
+                raise ConfigError(f"{bad} must have {len(args)} items, got {len(v)}")
+            return tuple(_coerce(a, x, f"{path}[{i}]") for i, (a, x) in enumerate(zip(args, v)))
+        item = args[0] if args else Any
+        out = [_coerce(item, x, f"{path}[{i}]") for i, x in enumerate(v)]
+        return tuple(out) if origin is tuple else out
+    if origin is dict:
+        if not isinstance(v, dict):
+            raise ConfigError(f"{bad} must be a table, got {_fmt(v)}")
+        vt = args[1] if args else Any
+        return {str(k): _coerce(vt, x, f"{path}.{k}") for k, x in v.items()}
+    if isinstance(tp, type) and not isinstance(v, tp):
+        raise ConfigError(f"{bad} must be {tp.__name__}, got {_fmt(v)}")
+    return v

@@ -1,0 +1,145 @@
+"""Computing one node: the code every executor runs, in-process or in a worker.
+
+`execute(task)` takes the key's lock, re-checks the cache (another process may have published
+it while we waited), runs the stage against a staging dir, and publishes atomically. It is
+idempotent, so an executor may retry it after a worker dies.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import logging
+import shutil
+import socket
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from artifacts.checkpoint import Checkpointer
+from artifacts.manifest import METRICS, METRICS_SUMMARY, MANIFEST, SUMMARY
+from artifacts.metrics import MetricsWriter, read_metrics, summarize
+from artifacts.runs import now_iso
+from artifacts.store import Store
+from workflow.stage import Stage, StageContext
+
+RESERVED = (MANIFEST, SUMMARY, METRICS, METRICS_SUMMARY)
+
+
+@dataclass
+class Task:
+    """Everything a worker needs to compute one node (picklable)."""
+
+    stage_module: str
+    stage_name: str
+    label: str
+    key: str
+    partition: str | None
+    params: Any
+    inputs: dict[str, str | list[str]]
+    components: dict
+    store_root: str
+    force: bool = False
+    gpu: bool = False
+
+
+@dataclass
+class Outcome:
+    """What happened: state `computed`, `hit` (published meanwhile by another run) or `failed`."""
+
+    label: str
+    key: str
+    state: str
+    duration_s: float = 0.0
+    summary: dict | None = None
+    error: str | None = None
+    waited: bool = False
+    notes: list[str] = field(default_factory=list)
+
+
+def import_stage(module: str, name: str) -> Stage:
+    """The `Stage` named `name` declared at module level in `module`."""
+    mod = importlib.import_module(module)
+    for value in vars(mod).values():
+        if isinstance(value, Stage) and value.name == name:
+            return value
+    raise LookupError(f"no Stage named {name!r} at module level of {module} "
+                      f"(declare stages at module level so workers can import them)")
+
+
+def _device(gpu: bool) -> str:
+    if not gpu:
+        return "cpu"
+    import torch
+
+    return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+def _stage_traceback(exc: BaseException) -> str:
+    """The traceback from the stage's own `run` frame down (engine frames dropped)."""
+    tb = exc.__traceback__.tb_next if exc.__traceback__ is not None else None
+    return "".join(traceback.format_exception(type(exc), exc, tb))
+
+
+def execute(task: Task) -> Outcome:
+    """Compute and publish `task.key` unless it is (or meanwhile became) published."""
+    store = Store(task.store_root)
+    waited = []
+    with store.lock(task.key, on_wait=lambda: waited.append(True)):
+        if not task.force and store.has(task.key):
+            return Outcome(task.label, task.key, "hit", summary=store.open(task.key).summary,
+                           waited=bool(waited))
+        out = _compute(store, task)
+        out.waited = bool(waited)
+        return out
+
+
+def _compute(store: Store, task: Task) -> Outcome:
+    stage = import_stage(task.stage_module, task.stage_name)
+    inputs = {name: [store.open(k) for k in v] if isinstance(v, list) else store.open(v)
+              for name, v in task.inputs.items()}
+    scratch = store.scratch_dir(task.key)
+    scratch.mkdir(parents=True, exist_ok=True)
+    staging = store.new_staging()
+    metrics = MetricsWriter(scratch / METRICS, stage.name, task.partition,
+                            metadata={"key": task.key, "label": task.label, "stage": stage.name})
+    ckpt = Checkpointer(scratch)
+    notes = []
+    if (resumed := ckpt.steps()):
+        notes.append(f"resuming: checkpoint step {resumed[0]} found in scratch")
+    ctx = StageContext(out_dir=staging, scratch=scratch, metrics=metrics, device=_device(task.gpu),
+                       log=logging.getLogger(f"dexforge.stage.{task.label}"), key=task.key,
+                       partition=task.partition, checkpoint=ckpt, label=task.label)
+    started, t0 = now_iso(), time.monotonic()
+    try:
+        summary = stage.run(ctx, inputs, task.params)
+        summary = {} if summary is None else summary
+        if not isinstance(summary, dict):
+            raise TypeError(f"run() must return a dict (the summary), got {type(summary).__name__}")
+        summary_text = json.dumps(summary, indent=1, sort_keys=True, allow_nan=False)
+        clash = [n for n in RESERVED if (staging / n).exists()]
+        if clash:
+            raise ValueError(f"the stage wrote reserved file name(s) {clash} into ctx.out_dir")
+    except Exception as e:
+        metrics.close()
+        shutil.rmtree(staging, ignore_errors=True)
+        return Outcome(task.label, task.key, "failed", time.monotonic() - t0,
+                       error=_stage_traceback(e), notes=notes)
+    if metrics.close():
+        shutil.copyfile(scratch / METRICS, staging / METRICS)
+        (staging / METRICS_SUMMARY).write_text(json.dumps(summarize(read_metrics(staging / METRICS)), indent=1))
+    (staging / SUMMARY).write_text(summary_text)
+    duration = time.monotonic() - t0
+    c = task.components
+    store.publish(task.key, staging, {
+        "stage": stage.name, "partition": task.partition, "label": task.label,
+        "code_version": c["code_version"], "sources_hash": c["sources_hash"], "params": c["params"],
+        "inputs": c["inputs"], "versions": c["versions"], "started": started, "finished": now_iso(),
+        "duration_s": round(duration, 3), "host": socket.gethostname(),
+        "python": sys.version.split()[0],
+    })
+    shutil.rmtree(scratch, ignore_errors=True)
+    return Outcome(task.label, task.key, "computed", duration, summary=summary, notes=notes)

@@ -1,0 +1,297 @@
+"""The lazy DAG a pipeline's `build(cfg, g)` declares.
+
+`g.node(stage, params, label=, partition=, inputs=)` only computes the cache key.
+`g.result(node)` runs the node and its unresolved ancestors through the executor (independent
+nodes in parallel) and returns the node's summary; that is what makes dynamic expansion work:
+
+    gen = g.node(distill_stage, cfg.distill, label="gigsl0.distill", inputs={"teachers": specs})
+    if g.result(gen)["saturated"]: ...
+
+`g.flush()` runs everything declared and not yet resolved. In status mode (`workflow status`,
+`--dry-run`) nothing runs: `g.result` answers from the cache, and where the result is not cached
+expansion stops (`Pending`) and the rest is reported as pending.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fnmatch
+from concurrent.futures import FIRST_COMPLETED, Future, wait
+from typing import Any, Callable, Iterable
+
+from artifacts.runs import RunRecord, load_runs
+from artifacts.store import Store
+from workflow.execute import Outcome, Task
+from workflow.keys import cache_key, explain_change, key_components, source_files_hashes
+from workflow.stage import Stage
+
+
+class Pending(Exception):
+    """Raised by `g.result` in status mode when the result is not cached: expansion stops here."""
+
+    def __init__(self, node: "Node"):
+        self.node = node
+        super().__init__(f"result of {node.label} is not cached yet")
+
+
+class StageFailed(Exception):
+    """A stage raised; carries the stage's own traceback."""
+
+    def __init__(self, node: "Node", error: str):
+        self.node = node
+        self.error = error
+        super().__init__(f"stage {node.label} ({node.stage.name}, key {node.key[:12]}) failed:\n{error}")
+
+
+@dataclasses.dataclass(eq=False)
+class Node:
+    """A declared stage invocation. `state`: None until resolved, then hit/computed/failed."""
+
+    label: str
+    stage: Stage
+    params: Any
+    partition: str | None
+    inputs: dict[str, "Node | list[Node]"]
+    key: str
+    components: dict
+    source_files: dict[str, str]
+    forced: bool = False
+    from_root: bool = False
+    state: str | None = None
+    summary: dict | None = None
+
+    def __repr__(self) -> str:
+        return f"Node({self.label}, {self.key[:10]}, {self.state})"
+
+    def parents(self) -> list["Node"]:
+        out = []
+        for v in self.inputs.values():
+            out += v if isinstance(v, list) else [v]
+        return out
+
+
+def _matches(node: Node, patterns: Iterable[str]) -> bool:
+    return any(p == node.stage.name or fnmatch.fnmatchcase(node.label, p) for p in patterns)
+
+
+class Graph:
+    """Declares nodes, resolves them against the store, runs misses through an executor."""
+
+    def __init__(self, store: Store, executor=None, *, status_only: bool = False,
+                 force: Iterable[str] = (), from_: Iterable[str] = (), record: RunRecord | None = None,
+                 out: Callable[[str], None] | None = None):
+        from workflow.executors import SerialExecutor
+
+        self.store = store
+        self.executor = executor or SerialExecutor()
+        self.status_only = status_only
+        self.force = list(force)
+        self.from_ = list(from_)
+        self.record = record
+        self.out = out or (lambda s: print(s, flush=True))
+        self.nodes: list[Node] = []
+        self._labels: dict[str, Node] = {}
+        self._sources: dict[tuple, dict[str, str]] = {}
+        self._done_keys: set[str] = set()
+        own = record.run_id if record else None
+        self._history = [r for r in load_runs(store.runs_dir) if r.get("run_id") != own]
+        self.stopped_at: Node | None = None
+
+    # ---- declaring
+    def node(self, stage: Stage, params: Any = None, *, label: str | None = None,
+             partition: str | int | None = None, inputs: dict[str, "Node | list[Node]"] | None = None) -> Node:
+        """Declare a node and compute its key; nothing runs."""
+        params = stage.params() if params is None else params
+        if not isinstance(params, stage.params):
+            raise TypeError(f"node {label or stage.name}: params must be {stage.params.__name__}, "
+                            f"got {type(params).__name__}")
+        partition = None if partition is None else str(partition)
+        label = label or (stage.name if partition is None else f"{stage.name}[{partition}]")
+        if label in self._labels:
+            raise ValueError(f"node label {label!r} is declared twice; labels must be unique")
+        inputs = dict(inputs or {})
+        input_keys: dict[str, str | list[str]] = {}
+        for name, v in inputs.items():
+            nodes = v if isinstance(v, list) else [v]
+            for n in nodes:
+                if not isinstance(n, Node) or self._labels.get(n.label) is not n:
+                    raise TypeError(f"node {label}: input {name!r} must be a Node of this graph, got {n!r}")
+            input_keys[name] = [n.key for n in v] if isinstance(v, list) else v.key
+        src_id = (stage.name, stage.sources)
+        if src_id not in self._sources:
+            self._sources[src_id] = source_files_hashes(stage.name, stage.sources)
+        files = self._sources[src_id]
+        comps = key_components(stage, params, partition, input_keys, files)
+        node = Node(label, stage, params, partition, inputs, cache_key(comps), comps, files)
+        node.from_root = _matches(node, self.from_) or any(p.from_root for p in node.parents())
+        node.forced = node.from_root or _matches(node, self.force)
+        self.nodes.append(node)
+        self._labels[label] = node
+        self._record(node, state="pending", stage=stage.name, partition=partition, key=node.key,
+                     components=comps, source_files=files)
+        return node
+
+    # ---- resolving
+    def result(self, node: Node) -> dict:
+        """The node's summary, running it and its unresolved ancestors first (status: cache only)."""
+        self._resolve([node])
+        return dict(node.summary)
+
+    def flush(self) -> None:
+        """Resolve every declared node (status mode: report them; never raises Pending)."""
+        self._resolve(list(self.nodes), strict=False)
+
+    def _closure(self, targets: list[Node]) -> list[Node]:
+        seen: set[int] = set()
+        order: list[Node] = []
+
+        def visit(n: Node) -> None:
+            if id(n) in seen or n.state is not None:
+                return
+            seen.add(id(n))
+            for p in n.parents():
+                visit(p)
+            order.append(n)
+
+        for t in targets:
+            visit(t)
+        return order
+
+    def _cached(self, node: Node) -> bool:
+        if node.forced and node.key not in self._done_keys:
+            return False
+        return self.store.has(node.key)
+
+    def _resolve(self, targets: list[Node], strict: bool = True) -> None:
+        todo = self._closure(targets)
+        if self.status_only:
+            return self._resolve_status(targets if strict else [], todo)
+        inflight: dict[Future, Node] = {}
+        failure: StageFailed | None = None
+        submitted: set[int] = set()
+        progressed = True
+        while True:
+            while progressed and failure is None:
+                progressed = False
+                for n in todo:
+                    if id(n) in submitted or n.state is not None:
+                        continue
+                    if any(p.state not in ("hit", "computed") for p in n.parents()):
+                        continue
+                    submitted.add(id(n))
+                    progressed = True
+                    if self._cached(n):
+                        self._hit(n)
+                        continue
+                    fut = self._submit(n)
+                    if fut.done():
+                        failure = failure or self._finish(n, fut)
+                    else:
+                        inflight[fut] = n
+            if not inflight:
+                break
+            done, _ = wait(inflight, return_when=FIRST_COMPLETED)
+            for fut in done:
+                failure = self._finish(inflight.pop(fut), fut) or failure
+                progressed = True
+        if failure is not None:
+            raise failure
+
+    def _resolve_status(self, targets: list[Node], todo: list[Node]) -> None:
+        for n in todo:
+            if self._cached(n):
+                n.state = "hit"
+                n.summary = _read_summary(self.store, n.key)
+                self._line("hit", n)
+                self._record(n, state="hit")
+            else:
+                n.state = "pending"
+                reason = self._reason(n)
+                self._line("pending", n, reason)
+                self._record(n, state="pending", reason=reason)
+        for t in targets:
+            if t.state != "hit":
+                raise Pending(t)
+
+    def _hit(self, n: Node) -> None:
+        n.summary = self.store.open(n.key).summary  # verifies checksums
+        n.state = "hit"
+        self._line("hit", n)
+        self._record(n, state="hit", reason=None, duration_s=0.0)
+
+    def _submit(self, n: Node) -> Future:
+        reason = self._reason(n)
+        self._line("run", n, reason)
+        self._record(n, state="running", reason=reason)
+        task = Task(n.stage.module, n.stage.name, n.label, n.key, n.partition, n.params,
+                    n.components["inputs"], n.components, str(self.store.root),
+                    force=n.forced and n.key not in self._done_keys, gpu=n.stage.gpu)
+        return self.executor.submit(task)
+
+    def _finish(self, n: Node, fut: Future) -> StageFailed | None:
+        try:
+            o: Outcome = fut.result()
+        except Exception as e:  # a worker died or the engine failed around the stage
+            o = Outcome(n.label, n.key, "failed", error=f"{type(e).__name__}: {e}")
+            if not _is_worker_death(e):
+                raise
+        for note in o.notes:
+            self.out(f"          {n.label}: {note}")
+        n.state = o.state
+        if o.state == "failed":
+            self._line("FAILED", n, f"{o.duration_s:.1f} s")
+            self._record(n, state="failed", duration_s=round(o.duration_s, 3), error=o.error)
+            return StageFailed(n, o.error or "")
+        n.summary = o.summary
+        self._done_keys.add(n.key)
+        how = "done" if o.state == "computed" else "hit"
+        extra = f"{o.duration_s:.1f} s" if o.state == "computed" else "published meanwhile by another run"
+        self._line(how, n, extra)
+        self._record(n, state=o.state, duration_s=round(o.duration_s, 3))
+        return None
+
+    # ---- explaining
+    def _reason(self, n: Node) -> str:
+        if n.forced and self.store.has(n.key):
+            return "forced (--from)" if n.from_root else "forced (--force)"
+        prev = None
+        for run in reversed(self._history):
+            rec = run.get("nodes", {}).get(n.label)
+            if rec and rec.get("components"):
+                prev = rec
+                break
+        if prev is None:
+            return "new: no earlier run recorded this node"
+        if prev.get("key") == n.key:
+            if self.store.scratch_dir(n.key).is_dir():
+                return "not in store: an earlier run did not finish it (its scratch dir is kept)"
+            if prev.get("state") in ("hit", "computed"):
+                return "not in store any more (removed by gc or verify --delete)"
+            return f"not in store: the last run left it {prev.get('state')}"
+        reasons = explain_change(prev["components"], n.components, prev.get("source_files"), n.source_files)
+        return "; ".join(reasons) or "key changed"
+
+    def _line(self, what: str, n: Node, extra: str | None = None) -> None:
+        self.out(f"  {what:<8} {n.label:<32} {n.key[:10]}" + (f"  {extra}" if extra else ""))
+
+    def _record(self, n: Node, **fields: Any) -> None:
+        if self.record is not None:
+            self.record.set_node(n.label, **fields)
+
+    def unmatched_selectors(self) -> list[str]:
+        """`--force` / `--from` patterns that matched no declared node."""
+        return [p for p in self.force + self.from_ if not any(_matches(n, [p]) for n in self.nodes)]
+
+
+def _read_summary(store: Store, key: str) -> dict:
+    import json
+
+    return json.loads((store.object_dir(key) / "summary.json").read_text())
+
+
+def _is_worker_death(e: Exception) -> bool:
+    from concurrent.futures.process import BrokenProcessPool
+
+    if isinstance(e, BrokenProcessPool):
+        return True
+    return type(e).__module__.startswith("ray")

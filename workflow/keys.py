@@ -1,0 +1,153 @@
+"""Cache keys, and the explanation of why a key differs from the one recorded last time.
+
+key = sha256 of the canonical JSON (sorted keys, no whitespace) of
+`{stage, partition, code_version, sources_hash, params, inputs, versions}` where `inputs` maps
+each input name to a key or a sorted list of keys, and `versions` holds torch / warp-lang / newton.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import os
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+PROJECT_ROOT = Path(__file__).resolve().parent.parent
+VERSIONED_PACKAGES = ("torch", "warp-lang", "newton")
+_SKIP_DIRS = {"__pycache__", ".git", ".pytest_cache"}
+_SKIP_SUFFIXES = {".pyc", ".pyo"}
+
+
+def canonical_json(obj: Any) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+
+
+def sha256_text(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+@functools.cache
+def package_versions() -> dict[str, str]:
+    """Installed versions of the packages whose upgrade can change a stage's result."""
+    out = {}
+    for name in VERSIONED_PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def _source_files(path: Path) -> list[Path]:
+    if path.is_file():
+        return [path]
+    files = []
+    for dirpath, dirs, names in os.walk(path):
+        dirs[:] = sorted(d for d in dirs if d not in _SKIP_DIRS and not d.startswith("."))
+        files += [Path(dirpath, n) for n in names
+                  if not n.startswith(".") and Path(n).suffix not in _SKIP_SUFFIXES]
+    return sorted(files)
+
+
+def source_files_hashes(stage_name: str, sources: tuple[str, ...],
+                        root: Path = PROJECT_ROOT) -> dict[str, str]:
+    """`{relpath: sha256}` of every file in the declared sources (dirs walked, sorted)."""
+    out = {}
+    for src in sources:
+        p = Path(src) if Path(src).is_absolute() else root / src
+        if not p.exists():
+            raise FileNotFoundError(
+                f"stage {stage_name!r} declares source {src!r}, which does not exist under {root}; "
+                f"fix the stage's `sources` list")
+        for f in _source_files(p):
+            rel = f.relative_to(root).as_posix() if f.is_relative_to(root) else f.as_posix()
+            out[rel] = hashlib.sha256(f.read_bytes()).hexdigest()
+    return out
+
+
+def params_dict(params: Any) -> dict:
+    return dataclasses.asdict(params)
+
+
+def key_components(stage, params: Any, partition: str | None, inputs: dict[str, Any],
+                   source_hashes: dict[str, str]) -> dict:
+    """The dict hashed into the key. `inputs` values are keys or lists of keys."""
+    return {
+        "stage": stage.name,
+        "partition": partition,
+        "code_version": str(stage.code_version),
+        "sources_hash": sha256_text(canonical_json(source_hashes)),
+        "params": params_dict(params),
+        "inputs": {k: sorted(v) if isinstance(v, list) else v for k, v in inputs.items()},
+        "versions": package_versions(),
+    }
+
+
+def cache_key(components: dict) -> str:
+    return sha256_text(canonical_json(components))
+
+
+def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(d, dict) and d:
+        out = {}
+        for k, v in d.items():
+            out.update(_flatten(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: d}
+
+
+def _short(v: Any) -> str:
+    if isinstance(v, str) and len(v) == 64:
+        return v[:10]
+    if isinstance(v, list) and v and all(isinstance(x, str) and len(x) == 64 for x in v):
+        return f"[{len(v)} keys]"
+    return json.dumps(v)
+
+
+def explain_change(old: dict, new: dict, old_files: dict | None = None,
+                   new_files: dict | None = None) -> list[str]:
+    """Human reasons why `new` key components differ from `old` ([] if they are equal)."""
+    reasons = []
+    if old.get("stage") != new.get("stage"):
+        reasons.append(f"stage {old.get('stage')} -> {new.get('stage')}")
+    if old.get("partition") != new.get("partition"):
+        reasons.append(f"partition {old.get('partition')} -> {new.get('partition')}")
+    if old.get("code_version") != new.get("code_version"):
+        reasons.append(f"code_version {old.get('code_version')} -> {new.get('code_version')}")
+    if old.get("sources_hash") != new.get("sources_hash"):
+        if old_files is not None and new_files is not None:
+            changed = sorted(f for f in set(old_files) | set(new_files) if old_files.get(f) != new_files.get(f))
+            shown = ", ".join(changed[:5]) + (f" (+{len(changed) - 5} more)" if len(changed) > 5 else "")
+            reasons.append(f"sources changed: {shown}")
+        else:
+            reasons.append("sources changed")
+    op, np_ = _flatten(old.get("params", {})), _flatten(new.get("params", {}))
+    for name in sorted(set(op) | set(np_)):
+        if name not in op:
+            reasons.append(f"param {name} added (= {_short(np_[name])})")
+        elif name not in np_:
+            reasons.append(f"param {name} removed")
+        elif op[name] != np_[name]:
+            reasons.append(f"param {name}: {_short(op[name])} -> {_short(np_[name])}")
+    oi, ni = old.get("inputs", {}), new.get("inputs", {})
+    for name in sorted(set(oi) | set(ni)):
+        if oi.get(name) != ni.get(name):
+            if name not in oi:
+                reasons.append(f"input {name} added")
+            elif name not in ni:
+                reasons.append(f"input {name} removed")
+            elif isinstance(oi[name], list) and isinstance(ni[name], list):
+                gone = len(set(oi[name]) - set(ni[name]))
+                reasons.append(f"input {name} changed: {gone} of {len(oi[name])} keys replaced"
+                               + (f", now {len(ni[name])} keys" if len(ni[name]) != len(oi[name]) else ""))
+            else:
+                reasons.append(f"input {name} changed: {_short(oi[name])} -> {_short(ni[name])}")
+    ov, nv = old.get("versions", {}), new.get("versions", {})
+    for name in sorted(set(ov) | set(nv)):
+        if ov.get(name) != nv.get(name):
+            reasons.append(f"{name} {ov.get(name)} -> {nv.get(name)}")
+    return reasons

@@ -1,0 +1,57 @@
+"""Running a loaded config's pipeline against a store: the body of `workflow run` / `status`."""
+
+from __future__ import annotations
+
+import sys
+from typing import Callable, Iterable
+
+from artifacts.runs import RunRecord
+from artifacts.store import CorruptArtifactError, Store
+from workflow.config import LoadedConfig
+from workflow.executors import SerialExecutor, make_executor
+from workflow.graph import Graph, Pending, StageFailed
+
+
+def run_config(loaded: LoadedConfig, store: Store, *, executor: str = "serial", jobs: int | None = None,
+               status_only: bool = False, force: Iterable[str] = (), from_: Iterable[str] = (),
+               tags: Iterable[str] = (), argv: list[str] | None = None,
+               out: Callable[[str], None] | None = None) -> int:
+    """Build and resolve the pipeline; returns the exit code (0 ok, 1 a stage failed).
+
+    Status mode (`status_only`) runs nothing and writes no run record.
+    """
+    out = out or (lambda s: print(s, flush=True))
+    record = None if status_only else RunRecord(store.runs_dir, loaded.name, list(tags), argv)
+    mode = "status" if status_only else f"run {record.run_id}"
+    out(f"{mode}: config {loaded.name} (pipeline {loaded.pipeline}), store {store.root}")
+    ex = SerialExecutor() if status_only else make_executor(executor, jobs)
+    g = Graph(store, ex, status_only=status_only, force=force, from_=from_, record=record, out=out)
+    try:
+        try:
+            loaded.build(loaded.cfg, g)
+            g.flush()
+        except Pending as p:
+            g.flush()
+            out(f"  expansion stops at {p.node.label}: its result is not cached, so the nodes "
+                f"that depend on it are not known yet (pending)")
+    except (StageFailed, CorruptArtifactError) as e:
+        if record:
+            record.finish("failed", error=str(e))
+        print(f"error: {e}", file=sys.stderr, flush=True)
+        return 1
+    except BaseException as e:
+        if record:
+            record.finish("interrupted" if isinstance(e, KeyboardInterrupt) else "failed", error=repr(e))
+        raise
+    finally:
+        ex.close()
+    for sel in g.unmatched_selectors():
+        out(f"  warning: --force/--from {sel!r} matched no node (stages: "
+            f"{', '.join(sorted({n.stage.name for n in g.nodes}))})")
+    counts: dict[str, int] = {}
+    for n in g.nodes:
+        counts[n.state or "pending"] = counts.get(n.state or "pending", 0) + 1
+    out(f"{len(g.nodes)} nodes: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())))
+    if record:
+        record.finish("complete")
+    return 0

@@ -1,0 +1,70 @@
+"""Stage declarations and the context a stage's `run(ctx, inputs, params)` receives."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+from artifacts.checkpoint import Checkpointer
+from artifacts.metrics import MetricsWriter
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A cacheable step. Declare it at module level so workers can import it by module path."""
+
+    name: str
+    """Stage name: part of the cache key and of metric topics."""
+    params: type
+    """The params dataclass; every field defaulted and documented."""
+    run: Callable[..., dict]
+    """`run(ctx, inputs, params) -> dict` (a JSON summary); reads only inputs and params."""
+    code_version: str = "1"
+    """Bump on a behaviour change the sources hash misses (a library, data outside sources)."""
+    sources: tuple[str, ...] | list[str] = ()
+    """Files or dirs (relative to the project root) whose contents are hashed into the key."""
+    gpu: bool = False
+    """Executors give it a GPU where there is one."""
+    module: str = field(default="", compare=False)
+    """The module declaring the stage (found automatically); workers import the stage from it."""
+
+    def __post_init__(self) -> None:
+        if not dataclasses.is_dataclass(self.params):
+            raise TypeError(f"stage {self.name!r}: params must be a dataclass type, got {self.params!r}")
+        object.__setattr__(self, "sources", tuple(self.sources))
+        if not self.module:  # frame 0: __post_init__, 1: the dataclass __init__, 2: the declaration
+            object.__setattr__(self, "module", sys._getframe(2).f_globals.get("__name__", self.run.__module__))
+
+
+def _progress(iterable: Iterable | int | None = None, desc: str | None = None, **kw: Any):
+    from tqdm.auto import tqdm
+
+    if isinstance(iterable, int):
+        return tqdm(total=iterable, desc=desc, **kw)
+    return tqdm(iterable, desc=desc, **kw)
+
+
+@dataclass
+class StageContext:
+    """What a running stage may use: where to write, scratch, metrics, progress, device, logger."""
+
+    out_dir: Path
+    """Write payload files here (it becomes the artifact)."""
+    scratch: Path
+    """Survives a crash; keyed by the cache key (checkpoints live here)."""
+    metrics: MetricsWriter
+    """`ctx.metrics.log({"iteration": i, "env_steps": n, "success_rate": s}, partition=None)`."""
+    device: str
+    """"cpu" or "cuda"."""
+    log: logging.Logger
+    key: str
+    partition: str | None
+    checkpoint: Checkpointer
+    """`save(step, state_dict)` (atomic, keeps two) / `load() -> (step, state) | None`."""
+    label: str = ""
+    progress: Callable[..., Any] = field(default=_progress)
+    """`ctx.progress(iterable_or_total, desc)`: a tqdm bar."""
