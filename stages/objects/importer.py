@@ -1,0 +1,103 @@
+"""Mesh-folder import: a directory of OBJ/STL/PLY/GLB files (category = sub-folder) becomes
+dataset objects. Each file is loaded, repaired where trimesh can, normalised to the unit
+sphere, convex-decomposed (CoACD, cached), then scaled. A file that cannot be used is
+skipped with its reason; the import goes on."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from .build import ObjectGeometry, finish
+from .decompose import CoacdParams, decompose
+from .geometry import Mesh, normaliser, union
+
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off")
+
+
+def mesh_files(folder: Path) -> list[Path]:
+    """Mesh files under `folder`, sorted by relative path; raises if the folder does not exist."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"mesh folder {folder} does not exist or is not a directory")
+    return sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
+
+
+def folder_hash(folder: Path) -> str:
+    """sha256 over the relative paths and bytes of the folder's mesh files (the cache key of a
+    folder-sourced dataset must change when any file does)."""
+    h = hashlib.sha256()
+    for p in mesh_files(folder):
+        h.update(p.relative_to(folder).as_posix().encode() + b"\0")
+        h.update(hashlib.sha256(p.read_bytes()).digest())
+    return h.hexdigest()
+
+
+def category_of(path: Path, folder: Path) -> str:
+    """The first sub-folder under `folder`, else the file's stem."""
+    rel = path.relative_to(folder)
+    return rel.parts[0] if len(rel.parts) > 1 else path.stem
+
+
+@dataclass
+class Prepared:
+    """An imported mesh in unit-sphere coordinates, ready to be scaled."""
+    visual: Mesh
+    pieces: list[Mesh]
+    notes: list[str] = field(default_factory=list)
+    """What was repaired."""
+
+
+def load_mesh(path: Path) -> trimesh.Trimesh:
+    """Load one file as a single triangle mesh; ValueError with the reason when it is unusable."""
+    if path.stat().st_size == 0:
+        raise ValueError("empty file (0 bytes)")
+    try:
+        loaded = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:   # trimesh raises many types for malformed files
+        raise ValueError(f"cannot be parsed as {path.suffix[1:].upper()}: {type(exc).__name__}: {exc}") from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise ValueError("contains no triangles")
+    if not np.all(np.isfinite(loaded.vertices)):
+        raise ValueError("has non-finite vertex coordinates")
+    return loaded
+
+
+def prepare(path: Path, coacd: CoacdParams, cache_dir: Path | None) -> Prepared:
+    """Load, repair, normalise and decompose one file (ValueError with the reason if unusable)."""
+    tm = load_mesh(path)
+    notes = []
+    tm.merge_vertices()
+    tm.update_faces(tm.nondegenerate_faces())
+    tm.update_faces(tm.unique_faces())
+    tm.remove_unreferenced_vertices()
+    if len(tm.faces) < 4:
+        raise ValueError(f"only {len(tm.faces)} non-degenerate triangles: not a solid")
+    if not tm.is_watertight:
+        trimesh.repair.fill_holes(tm)
+        notes.append("filled holes")
+    trimesh.repair.fix_normals(tm)
+    centre, radius = normaliser(tm.vertices)
+    if radius < 1e-9:
+        raise ValueError("has no extent")
+    unit = ((tm.vertices - centre) / radius, np.asarray(tm.faces, np.int64))
+    extent = np.ptp(unit[0], axis=0)
+    if extent.min() < 1e-4:
+        raise ValueError(f"is flat (extent {extent.min():.1e} of its radius along one axis): not a solid")
+    pieces, _ = decompose(unit, coacd, cache_dir)
+    solid = trimesh.Trimesh(*unit, process=False)
+    if not (solid.is_watertight and solid.is_winding_consistent and solid.volume > 0):
+        unit = union(pieces)
+        notes.append("not watertight after repair: visual mesh rebuilt as the union of its convex pieces")
+    return Prepared(visual=unit, pieces=pieces, notes=notes)
+
+
+def import_file(path: Path, scales: list[float], density: float, coacd: CoacdParams,
+                cache_dir: Path | None, name: str) -> tuple[list[ObjectGeometry], list[str]]:
+    """The file's objects at each scale, plus repair notes; ValueError with the reason if unusable."""
+    prep = prepare(path, coacd, cache_dir)
+    return [finish(prep.visual, prep.pieces, s, density, name) for s in scales], prep.notes
