@@ -10,7 +10,7 @@ import logging
 import os
 import re
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 _NAME = re.compile(r"^ckpt_(\d+)\.pt$")
 log = logging.getLogger(__name__)
@@ -19,9 +19,12 @@ log = logging.getLogger(__name__)
 class Checkpointer:
     """`save(step, state)` / `load() -> (step, state) | None` over one scratch dir."""
 
-    def __init__(self, directory: Path, keep: int = 2):
+    def __init__(self, directory: Path, keep: int = 2, before_save: Callable[[], None] | None = None):
         self.directory = Path(directory)
         self.keep = keep
+        self.before_save = before_save
+        """Called first on every save: the stage context flushes its metrics here, so whatever
+        was logged before a checkpoint survives a crash and a resume loses no metrics."""
 
     def steps(self) -> list[int]:
         """Steps of the checkpoint files present, newest first."""
@@ -37,6 +40,8 @@ class Checkpointer:
         """Write `state` (tensors, numbers, strings, lists, dicts) as step `step`, atomically."""
         import torch
 
+        if self.before_save is not None:
+            self.before_save()
         self.directory.mkdir(parents=True, exist_ok=True)
         final = self.path(int(step))
         tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp")

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import struct
 import time
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,9 @@ from typing import Any
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 from mcap.writer import CompressionType, Writer
+from zstandard import ZstdError
+
+_TRUNCATED = (McapError, EOFError, ValueError, MemoryError, struct.error, ZstdError)
 
 SCHEMA = {
     "type": "object",
@@ -141,7 +145,7 @@ def read_metrics(path: str | Path) -> dict[str, list[dict]]:
         try:
             for _schema, channel, message in reader.iter_messages(log_time_order=False):
                 out.setdefault(channel.topic, []).append(json.loads(message.data))
-        except (McapError, EOFError, ValueError, MemoryError, json.JSONDecodeError):
+        except _TRUNCATED:  # a torn chunk or record at the end of a live or killed file
             pass
     return out
 

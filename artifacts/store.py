@@ -38,12 +38,14 @@ class StoreError(Exception):
 class CorruptArtifactError(StoreError):
     """An artifact whose files do not match their manifest checksums."""
 
-    def __init__(self, key: str, problems: list[str]):
+    def __init__(self, key: str, problems: list[str], label: str | None = None):
         self.key = key
         self.problems = problems
+        self.label = label
+        who = f"artifact {key} (node {label})" if label else f"artifact {key}"
         super().__init__(
-            f"artifact {key} is corrupt: " + "; ".join(problems) + ". It will not be used. "
-            f"Recompute it with `workflow run CONFIG --force STAGE`, or remove it with "
+            f"{who} is corrupt: " + "; ".join(problems) + ". It will not be used. "
+            f"Recompute it with `workflow run CONFIG --force {label or 'STAGE'}`, or remove it with "
             f"`workflow verify --delete` so the next `workflow run` recomputes it."
         )
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import pkgutil
+import signal
 import sys
 
 import workflow.commands
@@ -44,6 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     from artifacts.store import StoreError
     from workflow.config import ConfigError
 
+    if argv is None:
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # `workflow ls | head` exits quietly
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
     args.argv = argv

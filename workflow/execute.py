@@ -40,6 +40,7 @@ class Task:
     partition: str | None
     params: Any
     inputs: dict[str, str | list[str]]
+    """Input keys; fan-in lists in partition order (the key hashes them sorted)."""
     components: dict
     store_root: str
     force: bool = False
@@ -106,7 +107,7 @@ def _compute(store: Store, task: Task) -> Outcome:
     staging = store.new_staging()
     metrics = MetricsWriter(scratch / METRICS, stage.name, task.partition,
                             metadata={"key": task.key, "label": task.label, "stage": stage.name})
-    ckpt = Checkpointer(scratch)
+    ckpt = Checkpointer(scratch, before_save=metrics.flush)
     notes = []
     if (resumed := ckpt.steps()):
         notes.append(f"resuming: checkpoint step {resumed[0]} found in scratch")
@@ -137,7 +138,7 @@ def _compute(store: Store, task: Task) -> Outcome:
     store.publish(task.key, staging, {
         "stage": stage.name, "partition": task.partition, "label": task.label,
         "code_version": c["code_version"], "sources_hash": c["sources_hash"], "params": c["params"],
-        "inputs": c["inputs"], "versions": c["versions"], "started": started, "finished": now_iso(),
+        "inputs": task.inputs, "versions": c["versions"], "started": started, "finished": now_iso(),
         "duration_s": round(duration, 3), "host": socket.gethostname(),
         "python": sys.version.split()[0],
     })

@@ -20,7 +20,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, wait
 from typing import Any, Callable, Iterable
 
 from artifacts.runs import RunRecord, load_runs
-from artifacts.store import Store
+from artifacts.store import CorruptArtifactError, Store
 from workflow.execute import Outcome, Task
 from workflow.keys import cache_key, explain_change, key_components, source_files_hashes
 from workflow.stage import Stage
@@ -214,7 +214,11 @@ class Graph:
                 raise Pending(t)
 
     def _hit(self, n: Node) -> None:
-        n.summary = self.store.open(n.key).summary  # verifies checksums
+        try:
+            n.summary = self.store.open(n.key).summary  # verifies checksums
+        except CorruptArtifactError as e:
+            self._line("CORRUPT", n)
+            raise CorruptArtifactError(n.key, e.problems, label=n.label) from None
         n.state = "hit"
         self._line("hit", n)
         self._record(n, state="hit", reason=None, duration_s=0.0)
@@ -223,8 +227,10 @@ class Graph:
         reason = self._reason(n)
         self._line("run", n, reason)
         self._record(n, state="running", reason=reason)
+        inputs = {name: [p.key for p in sorted(v, key=_partition_order)] if isinstance(v, list) else v.key
+                  for name, v in n.inputs.items()}
         task = Task(n.stage.module, n.stage.name, n.label, n.key, n.partition, n.params,
-                    n.components["inputs"], n.components, str(self.store.root),
+                    inputs, n.components, str(self.store.root),
                     force=n.forced and n.key not in self._done_keys, gpu=n.stage.gpu)
         return self.executor.submit(task)
 
@@ -281,6 +287,13 @@ class Graph:
     def unmatched_selectors(self) -> list[str]:
         """`--force` / `--from` patterns that matched no declared node."""
         return [p for p in self.force + self.from_ if not any(_matches(n, [p]) for n in self.nodes)]
+
+
+def _partition_order(n: Node) -> tuple:
+    """Fan-in lists reach the stage ordered by partition (numerically where numeric), then key:
+    a function of the key set alone, so equal keys always see equal input order."""
+    p = n.partition or ""
+    return (0, int(p), "", n.key) if p.isdigit() else (1, 0, p, n.key)
 
 
 def _read_summary(store: Store, key: str) -> dict:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 from workflow.stage import Stage
 
-SOURCES = ["tests/toy_pipeline.py"]
+SOURCES = ["tests/toy/pipeline.py"]
 
 
 def _trace(ctx, what: str = "run") -> None:
@@ -29,10 +29,13 @@ class SourceParams:
     """How many numbers."""
     offset: int = 1
     """Added to each number."""
+    sleep_s: float = 0.0
+    """Pause (s), so concurrent runs overlap."""
 
 
 def run_source(ctx, inputs, p: SourceParams) -> dict:
     _trace(ctx)
+    time.sleep(p.sleep_s)
     numbers = [i + p.offset for i in range(p.n)]
     (ctx.out_dir / "numbers.json").write_text(json.dumps(numbers))
     return {"total": sum(numbers)}
@@ -62,10 +65,18 @@ power_stage = Stage("toy_power", PowerParams, run_power, sources=SOURCES)
 class MergeParams:
     scale: float = 1.0
     """Multiplies the merged total."""
+    fail_with: str = ""
+    """If set, the stage raises ValueError with this message."""
+
+
+def _check(p: MergeParams) -> None:
+    if p.fail_with:
+        raise ValueError(p.fail_with)
 
 
 def run_merge(ctx, inputs, p: MergeParams) -> dict:
     _trace(ctx)
+    _check(p)
     totals = sorted(a.summary["total"] for a in inputs["parts"])
     return {"value": p.scale * sum(totals), "parts": len(totals)}
 

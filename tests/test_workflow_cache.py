@@ -1,0 +1,108 @@
+"""Caching, miss reasons, forcing, dynamic expansion and stage failures on the toy pipeline."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from toy.harness import executions, last_run, run_labels, write_config
+
+from workflow.cli import main
+
+ALL = {"source", "power0", "power1", "power2", "merge", "train", "iter0.refine", "iter1.refine", "iter2.refine"}
+
+
+@pytest.fixture
+def toy(tmp_path, monkeypatch):
+    log = tmp_path / "exec.log"
+    monkeypatch.setenv("TOY_EXEC_LOG", str(log))
+    store = tmp_path / "store"
+
+    def run(cfg, *extra):
+        return main(["run", str(cfg), "--store", str(store), *extra])
+
+    return tmp_path, store, log, run
+
+
+def test_second_run_is_all_hits_and_runs_no_stage_code(toy, capsys):
+    """Acceptance 1."""
+    tmp, store, log, run = toy
+    cfg = write_config(tmp / "toy.toml", train={"steps": 3})
+    assert run(cfg) == 0
+    assert set(run_labels(log)) == ALL and max(run_labels(log).values()) == 1
+    n_lines = len(executions(log))
+    capsys.readouterr()
+    assert run(cfg) == 0
+    assert len(executions(log)) == n_lines  # no stage code ran
+    rec = last_run(store)
+    assert {n["state"] for n in rec["nodes"].values()} == {"hit"} and set(rec["nodes"]) == ALL
+    assert capsys.readouterr().out.count("  hit ") == len(ALL)
+
+
+def test_param_change_reruns_that_stage_and_descendants_only(toy, capsys):
+    """Acceptance 2."""
+    tmp, store, log, run = toy
+    assert run(write_config(tmp / "a.toml", train={"steps": 2})) == 0
+    changed = write_config(tmp / "b.toml", train={"steps": 2}, power={"power": 3})
+    capsys.readouterr()
+    assert main(["status", str(changed), "--store", str(store)]) == 0
+    status = capsys.readouterr().out
+    for k in range(3):
+        assert any(f"power{k}" in line and "param power: 2 -> 3" in line for line in status.splitlines())
+    assert any("merge" in line and "input parts changed" in line for line in status.splitlines())
+    assert any(line.split()[:2] == ["hit", "source"] for line in status.splitlines())
+    before = len(executions(log))
+    assert run(changed) == 0
+    rerun = {label for label, _k, what in executions(log)[before:] if what in ("run", "step 0")}
+    assert rerun == ALL - {"source", "train"}  # power* and everything downstream of them
+
+
+def test_force_and_from(toy, capsys):
+    tmp, store, log, run = toy
+    cfg = write_config(tmp / "toy.toml", train={"steps": 2})
+    assert run(cfg) == 0
+    before = len(executions(log))
+    assert run(cfg, "--force", "power1") == 0
+    assert [l for l, _k, _w in executions(log)[before:]] == ["power1"]
+    before = len(executions(log))
+    assert run(cfg, "--from", "toy_merge") == 0
+    assert {l for l, _k, _w in executions(log)[before:]} == {"merge", "iter0.refine", "iter1.refine", "iter2.refine"}
+    capsys.readouterr()
+    assert run(cfg, "--force", "nosuchstage") == 0
+    assert "matched no node" in capsys.readouterr().out
+
+
+def test_dynamic_expansion_stops_at_saturation_or_max(toy, capsys):
+    tmp, store, log, run = toy
+    # merge value is 170; refine halves the gap to 100: gaps 35, 17.5, 8.75, ...
+    sat = write_config(tmp / "sat.toml", with_train=False, max_iterations=5, refine={"tolerance": 20.0})
+    capsys.readouterr()
+    assert main(["run", str(sat), "--store", str(store), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "expansion stops at iter0.refine" in out and "iter1.refine" not in out
+    assert not executions(log)  # a dry run runs nothing
+    assert run(sat) == 0
+    iters = sorted(l for l in run_labels(log) if l.startswith("iter"))
+    assert iters == ["iter0.refine", "iter1.refine"]
+    assert last_run(store)["nodes"]["iter1.refine"]["state"] == "computed"
+    capped = write_config(tmp / "cap.toml", with_train=False, max_iterations=2, refine={"tolerance": 0.01})
+    assert run(capped) == 0
+    labels = [l for l, _k, _w in executions(log)]
+    assert "iter2.refine" not in labels and labels.count("iter0.refine") == 2  # tolerance changed its key
+
+
+def test_stage_failure_names_label_key_and_stage_traceback(toy, capsys):
+    tmp, store, log, run = toy
+    cfg = write_config(tmp / "bad.toml", with_train=False, merge={"fail_with": "boom"})
+    capsys.readouterr()
+    assert run(cfg) == 1
+    err = capsys.readouterr().err
+    rec = last_run(store)
+    key = rec["nodes"]["merge"]["key"]
+    assert f"stage merge (toy_merge, key {key[:12]}) failed" in err
+    assert "ValueError: boom" in err and "in run_merge" in err and "in _check" in err
+    assert "workflow/execute.py" not in err  # the stage's own traceback, not the engine's
+    assert rec["status"] == "failed" and rec["nodes"]["merge"]["state"] == "failed"
+    assert rec["nodes"]["iter0.refine"]["state"] == "pending"
+    assert not (store / "objects" / key[:2] / key).exists()
+    assert json.loads((store / "objects").joinpath(rec["nodes"]["source"]["key"][:2], rec["nodes"]["source"]["key"], "summary.json").read_text())["total"] == 10

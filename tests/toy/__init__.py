@@ -1,0 +1,1 @@
+"""Toy stages and a CLI harness for the workflow and store tests."""

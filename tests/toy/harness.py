@@ -1,0 +1,64 @@
+"""Helpers to run the `workflow` CLI on the toy pipeline, in-process or as a subprocess."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+TESTS_DIR = Path(__file__).resolve().parent.parent
+
+
+def write_config(path: Path, **sections) -> Path:
+    """A toy config TOML: `pipeline` plus `[section] key = value` tables (top-level scalars too)."""
+    lines = ['pipeline = "toy.pipeline:build"']
+    tables = []
+    for name, value in sections.items():
+        if isinstance(value, dict):
+            tables.append(f"[{name}]")
+            tables += [f"{k} = {json.dumps(v)}" for k, v in value.items()]
+        else:
+            lines.append(f"{name} = {json.dumps(value)}")
+    path.write_text("\n".join(lines + tables) + "\n")
+    return path
+
+
+def env(log: Path) -> dict:
+    e = dict(os.environ, TOY_EXEC_LOG=str(log), PYTHONPATH=str(TESTS_DIR))
+    e.pop("DEXFORGE_STORE", None)
+    return e
+
+
+def cli(*args: str, log: Path, timeout: float = 120) -> subprocess.CompletedProcess:
+    """Run `workflow ARGS` in a subprocess (fresh interpreter), capturing output."""
+    return subprocess.run([sys.executable, "-m", "workflow.cli", *args], env=env(log), text=True,
+                          capture_output=True, timeout=timeout)
+
+
+def popen(*args: str, log: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "workflow.cli", *args], env=env(log), text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def executions(log: Path) -> list[tuple[str, str, str]]:
+    """`(label, key, what)` per execution line the toy stages wrote."""
+    if not log.exists():
+        return []
+    out = []
+    for line in log.read_text().splitlines():
+        label, key, _pid, what = line.split(" ", 3)
+        out.append((label, key, what))
+    return out
+
+
+def run_labels(log: Path) -> Counter:
+    """How often each label's stage code started (train counts its first step line, 'step 0')."""
+    return Counter(label for label, _k, what in executions(log) if what in ("run", "step 0"))
+
+
+def last_run(store: Path) -> dict:
+    runs = sorted((store / "runs").glob("*.json"), key=lambda p: json.loads(p.read_text())["started_unix"])
+    return json.loads(runs[-1].read_text())
