@@ -1,1 +1,19 @@
-"""The batched tabletop grasping environment on Newton/Warp."""
+"""The batched tabletop grasping environment on Newton/Warp.
+
+`from sim import GraspEnv, EnvConfig` imports lazily, so `sim.constants` stays light for users that
+need only the scene constants.
+"""
+
+__all__ = ["GraspEnv", "EnvConfig", "ObjectSet", "TaskTable", "load_object_set"]
+
+
+def __getattr__(name):
+    if name in ("GraspEnv", "EnvConfig"):
+        from sim import env
+
+        return getattr(env, name)
+    if name in ("ObjectSet", "TaskTable", "load_object_set"):
+        from sim import objects
+
+        return getattr(objects, name)
+    raise AttributeError(f"module 'sim' has no attribute {name!r}")

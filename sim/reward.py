@@ -1,0 +1,89 @@
+"""Reach + lift + move reward (the reference's compute_hand_reward), as named, scaled terms.
+
+Terms (each returned separately; the reward is sum(scale * term)):
+- `reach_palm`  = -min(|p_obj - p_palm|, palm_clip)
+- `reach_fingers` = -min(sum_i |p_obj - tip_i|, finger_clip)
+- `lift`  = gate * (lift_base + lift_action * a_z) once the object rose `lift_rise` above its rest
+            height; gate * lift_high once its centre is `lift_high_z` above the table top (overrides)
+- `move`  = gate * (move_offset - move_slope * d_goal)
+- `bonus` = gate * [d_goal <= success_radius] / (1 + bonus_k * d_goal)
+with gate = (sum_i |p_obj - tip_i| <= gate_fingers) and (|p_obj - p_palm| <= gate_palm).
+Deviation: the reference's first lift threshold is an absolute z = 0.63 (3 cm above the table top),
+which a tall object satisfies at rest; here it is 3 cm above the task's rest height.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+
+from sim.constants import SUCCESS_RADIUS
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward term scales and the reference's constants."""
+
+    scales: dict[str, float] = field(default_factory=lambda: {
+        "reach_palm": 1.0, "reach_fingers": 0.5, "lift": 1.0, "move": 1.0, "bonus": 1.0})
+    """Scale per named term (the reference's weights; reach_palm 1.0 and reach_fingers 0.5)."""
+    palm_clip: float = 0.5
+    """m, clip of the palm distance."""
+    finger_clip: float = 3.0
+    """m, clip of the summed fingertip distances."""
+    gate_palm: float = 0.12
+    """m, palm distance below which lift/move/bonus are active."""
+    gate_fingers: float = 0.6
+    """m, summed fingertip distance below which lift/move/bonus are active."""
+    lift_rise: float = 0.03
+    """m above the rest height that starts the lift term."""
+    lift_base: float = 0.1
+    """Lift term value at the first threshold (plus lift_action * a_z)."""
+    lift_action: float = 0.1
+    """Weight of the root's upward action a_z in the lift term."""
+    lift_high_z: float = 0.2
+    """m above the table top (the reference's z = 0.80) where the lift term becomes lift_high."""
+    lift_high: float = 0.2
+    """Lift term value above lift_high_z."""
+    move_offset: float = 0.9
+    """Move term constant."""
+    move_slope: float = 2.0
+    """Move term slope per metre of goal distance."""
+    bonus_k: float = 10.0
+    """Bonus term 1 / (1 + bonus_k * d_goal)."""
+    success_radius: float = SUCCESS_RADIUS
+    """m, goal distance counted as reaching it (bonus and success)."""
+
+    def __post_init__(self):
+        unknown = set(self.scales) - set(TERMS)
+        if unknown:
+            raise ValueError(f"RewardConfig.scales: unknown terms {sorted(unknown)}; valid: {list(TERMS)}")
+
+
+TERMS = ("reach_palm", "reach_fingers", "lift", "move", "bonus")
+
+
+def reward_terms(cfg: RewardConfig, obj_pos: torch.Tensor, palm_pos: torch.Tensor, tip_pos: torch.Tensor,
+                 goal: torch.Tensor, rest_top_z: torch.Tensor, table_top_z: float, a_z: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Unscaled terms, each (W,). Positions in one frame [m]: obj_pos (W, 3), palm_pos (W, 3),
+    tip_pos (W, 5, 3), goal (3,); rest_top_z (W,) the object's rest height (world z); a_z (W,) in (-1, 1)."""
+    d_palm = (obj_pos - palm_pos).norm(dim=-1)
+    d_fing = (obj_pos[:, None] - tip_pos).norm(dim=-1).sum(-1)
+    d_goal = (goal - obj_pos).norm(dim=-1)
+    gate = ((d_fing <= cfg.gate_fingers) & (d_palm <= cfg.gate_palm)).float()
+    z = obj_pos[:, 2]
+    lift = torch.where(z >= rest_top_z + cfg.lift_rise, cfg.lift_base + cfg.lift_action * a_z, torch.zeros_like(z))
+    lift = torch.where(z >= table_top_z + cfg.lift_high_z, torch.full_like(z, cfg.lift_high), lift)
+    return {
+        "reach_palm": -d_palm.clamp(max=cfg.palm_clip),
+        "reach_fingers": -d_fing.clamp(max=cfg.finger_clip),
+        "lift": gate * lift,
+        "move": gate * (cfg.move_offset - cfg.move_slope * d_goal),
+        "bonus": gate * (d_goal <= cfg.success_radius).float() / (1.0 + cfg.bonus_k * d_goal),
+    }
+
+
+def total_reward(cfg: RewardConfig, terms: dict[str, torch.Tensor]) -> torch.Tensor:
+    """sum(scale * term) over the configured terms, (W,)."""
+    return sum(cfg.scales.get(k, 0.0) * v for k, v in terms.items())
