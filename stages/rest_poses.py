@@ -1,0 +1,197 @@
+"""The `rest_poses` stage: each object of a dataset is dropped onto the table in many random
+orientations (one Newton world per drop, batched), settled, checked still, de-duplicated by its
+up direction, and re-simulated once more from rest; what stays put is stored.
+
+Output `rest_poses.npz`: `object_index (P,) int64`, `quat (P, 4) float32` xyzw with the yaw
+removed (the task adds its own yaw), `z (P,) float32` the object-origin height above the table
+top (metres), and `drops (P,) int32`, how many drops settled into that pose (a frequency).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from sim.constants import TABLE_TOP_Z
+from stages.objects.artifact import Dataset, read_dataset, save_npz
+from stages.objects.drop import DropBatch, DropSim, place, quat_to_matrix, random_quats
+from workflow.stage import Stage
+
+
+@dataclass
+class RestPoseParams:
+    drops_per_object: int = 16
+    """Random-orientation drops per object (the paper drops each object many times in SAPIEN)."""
+    clearance: float = 0.05
+    """Drop height of the object's lowest point above the table top, metres (the paper: 1-2 m;
+    a low drop settles sooner, and the random orientation is what spreads the poses)."""
+    settle_s: float = 2.0
+    """Simulated seconds before the pose is read."""
+    check_s: float = 1.0
+    """Further seconds; a drop whose object moved more than `still_mm`/`still_deg` is discarded."""
+    still_mm: float = 1.0
+    """Largest displacement during the check period of a kept drop, millimetres."""
+    still_deg: float = 1.0
+    """Largest rotation during the check period of a kept drop, degrees."""
+    verify_s: float = 1.0
+    """Each de-duplicated pose is placed again from rest and simulated this long (0: skip)."""
+    verify_mm: float = 5.0
+    """A pose that moves more than this during verification is dropped, millimetres."""
+    verify_deg: float = 5.0
+    """A pose that rotates more than this during verification is dropped, degrees."""
+    dedupe_deg: float = 10.0
+    """Two poses of one object whose up directions (in the object frame) differ less than this,
+    and whose heights differ less than 5 mm, are the same pose (up to yaw)."""
+    retries: int = 2
+    """Extra drop rounds for objects that have no kept pose yet."""
+    max_worlds: int = 4096
+    """Worlds per batch (bounded by device memory; the CPU is slow beyond a few dozen)."""
+    seed: int = 0
+    """Seed of the drop orientations (object i's drops depend only on (seed, i, round))."""
+    sim: DropSim = field(default_factory=DropSim)
+    """Physics settings of the drop worlds."""
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ax, ay, az, aw = a.T
+    bx, by, bz, bw = b.T
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], axis=1)
+
+
+def remove_yaw(q: np.ndarray) -> np.ndarray:
+    """Rotate (K, 4) xyzw orientations about world z so the object's x axis (its y axis where x is
+    nearly vertical) points along world +x; canonical w >= 0."""
+    R = quat_to_matrix(q)
+    ref = np.where((np.linalg.norm(R[:, :2, 0], axis=1) > 0.1)[:, None], R[:, :, 0], R[:, :, 1])
+    yaw = np.arctan2(ref[:, 1], ref[:, 0])
+    qz = np.stack([np.zeros_like(yaw), np.zeros_like(yaw), np.sin(-yaw / 2), np.cos(-yaw / 2)], axis=1)
+    out = _quat_mul(qz, q)
+    out /= np.linalg.norm(out, axis=1, keepdims=True)
+    return out * np.where(out[:, 3:] < 0, -1.0, 1.0)
+
+
+def motion(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Displacement (K,) metres and rotation angle (K,) degrees between poses (K, 7)."""
+    d = np.linalg.norm(a[:, :3] - b[:, :3], axis=1)
+    dot = np.abs(np.sum(a[:, 3:] * b[:, 3:], axis=1)) / (np.linalg.norm(a[:, 3:], axis=1) * np.linalg.norm(b[:, 3:], axis=1))
+    return d, np.degrees(2.0 * np.arccos(np.clip(dot, 0.0, 1.0)))
+
+
+def _batched(ds: Dataset, objects: np.ndarray, poses: np.ndarray, durations: list[float], p: RestPoseParams,
+             device: str, progress: Callable, desc: str) -> list[np.ndarray]:
+    """Simulate worlds in batches of p.max_worlds; the poses (K, 7) after each duration in turn."""
+    outs = [np.empty((len(objects), 7)) for _ in durations]
+    starts = range(0, len(objects), p.max_worlds)
+    for s in progress(starts, desc=desc):
+        sl = slice(s, s + p.max_worlds)
+        batch = DropBatch(ds, objects[sl], poses[sl], device, p.sim)
+        for out, t in zip(outs, durations):
+            out[sl] = batch.advance(t)
+    return outs
+
+
+def _on_table(pose: np.ndarray) -> np.ndarray:
+    return (np.abs(pose[:, :2]).max(axis=1) < 0.45) & (pose[:, 2] > TABLE_TOP_Z - 0.01)
+
+
+def _dedupe(quat: np.ndarray, z: np.ndarray, max_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of distinct poses (first of each) and how many inputs each absorbed."""
+    up = quat_to_matrix(quat)[:, 2, :]      # world z in the object frame
+    keep, count = [], []
+    for j in range(len(quat)):
+        for k, i in enumerate(keep):
+            if np.degrees(np.arccos(np.clip(up[i] @ up[j], -1, 1))) < max_deg and abs(z[i] - z[j]) < 0.005:
+                count[k] += 1
+                break
+        else:
+            keep.append(j)
+            count.append(1)
+    return np.array(keep, dtype=np.int64), np.array(count, dtype=np.int32)
+
+
+def simulate_rest_poses(ds: Dataset, object_index: np.ndarray, quat: np.ndarray, z: np.ndarray, seconds: float,
+                        device: str, params: RestPoseParams | None = None,
+                        progress: Callable | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Place each pose from rest on the table centre, simulate `seconds`; (displacement m, rotation deg)."""
+    p = params or RestPoseParams()
+    start = np.concatenate([np.zeros((len(z), 2)), (TABLE_TOP_Z + z)[:, None], quat], axis=1)
+    (end,) = _batched(ds, object_index, start, [seconds], p, device, progress or (lambda x, desc=None: x), "verify")
+    return motion(start, end)
+
+
+def compute_rest_poses(ds: Dataset, p: RestPoseParams, device: str, progress: Callable | None = None) -> tuple[dict, dict]:
+    """(arrays for rest_poses.npz, summary)."""
+    progress = progress or (lambda x, desc=None: x)
+    t0 = time.perf_counter()
+    n = len(ds.objects)
+    found: dict[int, list[tuple[np.ndarray, float]]] = {i: [] for i in range(n)}
+    todo, dropped, still = np.arange(n), 0, 0
+    for rnd in range(1 + p.retries):
+        if not len(todo):
+            break
+        objs = np.repeat(todo, p.drops_per_object)
+        quats = np.concatenate([random_quats(np.random.default_rng([p.seed, int(i), rnd]), p.drops_per_object) for i in todo])
+        start = place(ds, objs, quats, np.full(len(objs), p.clearance))
+        a, b = _batched(ds, objs, start, [p.settle_s, p.check_s], p, device, progress, f"drops (round {rnd})")
+        d, ang = motion(a, b)
+        ok = (d < p.still_mm * 1e-3) & (ang < p.still_deg) & _on_table(b)
+        dropped, still = dropped + len(objs), still + int(ok.sum())
+        for w in np.flatnonzero(ok):
+            found[int(objs[w])].append((b[w, 3:], b[w, 2] - TABLE_TOP_Z))
+        todo = np.array([i for i in range(n) if not found[i]], dtype=np.int64)
+    idx, quat, z, count = [], [], [], []
+    for i in range(n):
+        if not found[i]:
+            continue
+        q = remove_yaw(np.array([f[0] for f in found[i]]))
+        zz = np.array([f[1] for f in found[i]])
+        keep, c = _dedupe(q, zz, p.dedupe_deg)
+        idx += [i] * len(keep)
+        quat.append(q[keep])
+        z.append(zz[keep])
+        count.append(c)
+    idx = np.array(idx, dtype=np.int64)
+    quat = np.concatenate(quat) if quat else np.zeros((0, 4))
+    z = np.concatenate(z) if z else np.zeros(0)
+    count = np.concatenate(count) if count else np.zeros(0, np.int32)
+    t1 = time.perf_counter()
+    n_unverified = 0
+    if p.verify_s > 0 and len(idx):
+        d, ang = simulate_rest_poses(ds, idx, quat, z, p.verify_s, device, p, progress)
+        ok = (d < p.verify_mm * 1e-3) & (ang < p.verify_deg)
+        n_unverified = int((~ok).sum())
+        idx, quat, z, count = idx[ok], quat[ok], z[ok], count[ok]
+    per = np.bincount(idx, minlength=n)
+    arrays = {"object_index": idx, "quat": quat.astype(np.float32), "z": z.astype(np.float32), "drops": count}
+    summary = {
+        "n_poses": int(len(idx)), "n_objects": n, "drops": dropped, "drops_still": still,
+        "poses_per_object": {"min": int(per.min()), "mean": round(float(per.mean()), 2), "max": int(per.max())},
+        "objects_without_pose": [ds.objects[i]["name"] for i in np.flatnonzero(per == 0)],
+        "poses_failing_verify": n_unverified, "device": device,
+        "drop_s": round(t1 - t0, 2), "verify_s": round(time.perf_counter() - t1, 2),
+    }
+    return arrays, summary
+
+
+def run_rest_poses(ctx, inputs, params: RestPoseParams) -> dict:
+    ds = read_dataset(inputs["dataset"].path)
+    arrays, summary = compute_rest_poses(ds, params, ctx.device, ctx.progress)
+    if summary["objects_without_pose"]:
+        ctx.log.warning("%d objects have no stable rest pose: %s", len(summary["objects_without_pose"]),
+                        ", ".join(summary["objects_without_pose"][:20]))
+    save_npz(ctx.out_dir / "rest_poses.npz", **arrays)
+    return summary
+
+
+rest_poses_stage = Stage(
+    name="rest_poses",
+    params=RestPoseParams,
+    code_version="1",
+    sources=["stages/rest_poses.py", "stages/objects/drop.py", "stages/objects/artifact.py", "sim/constants.py"],
+    run=run_rest_poses,
+    gpu=True,
+)
