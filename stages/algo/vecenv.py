@@ -1,0 +1,110 @@
+"""The batched-environment boundary the algorithms consume, and observation-group selection.
+
+An environment is anything with `num_envs`, `num_actions`, `device`, `reset()` and `step()`
+(`sim.GraspEnv` and the test envs). Observations are dicts of named groups, each `(W, ...)`.
+
+`info` keys read here (all optional):
+- `time_outs` (W,) bool: the episode ended by the time limit (truncation, not a terminal state);
+  PPO bootstraps those worlds with V(s'). Without it every `done` is treated as terminal.
+- `final_obs` dict of groups (W, ...): the observation *before* the automatic reset, used as s'
+  for timed-out worlds. Without it PPO uses V(s_t) as the estimate of V(s') (rsl_rl's choice).
+- `episode_success` (W,) bool: success of the worlds whose episode just ended (read where done).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import torch
+from torch import Tensor, nn
+
+Obs = dict[str, Tensor]
+
+
+@runtime_checkable
+class VecEnv(Protocol):
+    """A batch of `num_envs` worlds stepping in lockstep, resetting finished worlds itself."""
+
+    num_envs: int
+    num_actions: int
+    device: torch.device | str
+
+    def reset(self) -> Obs:
+        """Reset every world; returns the observation groups."""
+        ...
+
+    def step(self, actions: Tensor) -> tuple[Obs, Tensor, Tensor, dict]:
+        """Apply `actions` (W, num_actions) in (-1, 1); returns (obs, reward (W,), done (W,) bool, info)."""
+        ...
+
+
+class RunningMeanStd(nn.Module):
+    """Per-feature running mean/variance (parallel Welford), kept as buffers so checkpoints hold it."""
+
+    def __init__(self, dim: int, eps: float = 1e-4, clip: float = 5.0):
+        super().__init__()
+        self.clip = clip
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("var", torch.ones(dim))
+        self.register_buffer("count", torch.tensor(eps))
+
+    @torch.no_grad()
+    def update(self, x: Tensor) -> None:
+        """Fold a batch (B, dim) into the statistics; no host sync."""
+        x = x.reshape(-1, self.mean.shape[0]).float()
+        b_mean, b_var, b_n = x.mean(0), x.var(0, unbiased=False), x.shape[0]
+        delta = b_mean - self.mean
+        total = self.count + b_n
+        self.mean += delta * b_n / total
+        self.var.copy_((self.var * self.count + b_var * b_n + delta.square() * self.count * b_n / total) / total)
+        self.count.copy_(total)
+
+    def forward(self, x: Tensor) -> Tensor:
+        """Normalise to zero mean, unit variance, clipped to +-clip."""
+        return ((x - self.mean) / torch.sqrt(self.var + 1e-8)).clamp(-self.clip, self.clip)
+
+
+class ObsSpec(nn.Module):
+    """Selects named flat groups, concatenates them in order and optionally normalises them.
+
+    `groups` are names of (W, D_g) groups; `dims` their sizes (checked on every call so a wrong
+    environment is caught at the boundary). Point-cloud groups are not flat and are read by the
+    vision backbone, not here.
+    """
+
+    def __init__(self, groups: list[str], dims: dict[str, int], normalize: bool = False):
+        super().__init__()
+        missing = [g for g in groups if g not in dims]
+        if missing:
+            raise ValueError(f"ObsSpec: no size given for groups {missing}; pass dims for every group in {groups}")
+        self.groups = list(groups)
+        self.dims = {g: int(dims[g]) for g in groups}
+        self.dim = sum(self.dims.values())
+        self.normalizer = RunningMeanStd(self.dim) if normalize else None
+
+    def raw(self, obs: Obs) -> Tensor:
+        """(W, dim) float concatenation of the groups, unnormalised."""
+        parts = []
+        for g in self.groups:
+            if g not in obs:
+                raise KeyError(f"observation group '{g}' missing; the environment gave {sorted(obs)}")
+            x = obs[g]
+            x = x.reshape(x.shape[0], -1)
+            if x.shape[1] != self.dims[g]:
+                raise ValueError(f"observation group '{g}' has {x.shape[1]} features, the policy expects {self.dims[g]}")
+            parts.append(x.float())
+        return torch.cat(parts, dim=1)
+
+    def update(self, obs: Obs) -> None:
+        """Fold this batch into the running statistics (no-op without normalisation)."""
+        if self.normalizer is not None:
+            self.normalizer.update(self.raw(obs))
+
+    def forward(self, obs: Obs) -> Tensor:
+        x = self.raw(obs)
+        return self.normalizer(x) if self.normalizer is not None else x
+
+
+def obs_dims(obs: Obs) -> dict[str, int]:
+    """Flat feature size of every group in an observation dict (for building policies)."""
+    return {k: int(v[0].numel()) for k, v in obs.items() if v.dim() >= 1 and v.shape[0] > 0}

@@ -1,0 +1,68 @@
+"""PPO learns a batched point-mass reach task, and resumes exactly from its state dict."""
+
+import copy
+import math
+
+import pytest
+import torch
+from algo_reach_env import PointMassReach, one_thread  # noqa: F401 (autouse fixture)
+
+from stages.algo.actor_critic import ActorCritic, ActorCriticConfig
+from stages.algo.ppo import PPO, PPOConfig, gae
+from stages.algo.vecenv import obs_dims
+
+
+def make_ppo(env, seed, **cfg):
+    torch.manual_seed(seed)
+    ac = ActorCritic(ActorCriticConfig(num_actions=2, obs_dims=obs_dims(env.reset()), actor_hidden=(64, 64),
+                                       critic_hidden=(64, 64), normalize_obs=True))
+    return PPO(ac, PPOConfig(**cfg))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_ppo_solves_reach(seed):
+    env = PointMassReach(128, seed=seed)
+    ppo = make_ppo(env, seed)
+    history = []
+    ppo.learn(env, 40, history.append)
+    last = history[-1]
+    # standing still returns about -40 per 40-step episode, the optimum about -4
+    best = max(h["return"] for h in history[-5:])
+    assert best > -7.5, [round(h["return"], 2) for h in history]
+    assert last["success_rate"] > 0.9
+    assert last["env_steps"] == 40 * 8 * 128
+    assert all(math.isfinite(h[k]) for h in history for k in ("loss/value", "loss/surrogate", "kl", "lr"))
+
+
+def test_gae_matches_hand_computation():
+    r = torch.tensor([[1.0], [2.0], [3.0]])
+    v = torch.tensor([[0.5], [0.5], [0.5]])
+    d = torch.tensor([[False], [True], [False]])
+    adv = gae(r, v, d, torch.tensor([2.0]), gamma=0.9, lam=0.5)
+    d2 = 2.0 - 0.5
+    d0 = 1.0 + 0.9 * 0.5 - 0.5
+    d3 = 3.0 + 0.9 * 2.0 - 0.5
+    assert torch.allclose(adv[:, 0], torch.tensor([d0 + 0.45 * d2, d2, d3]))
+
+
+def test_resume_is_exact():
+    env = PointMassReach(64, seed=3)
+    a = make_ppo(env, 0)
+    a.learn(env, 3)
+    state = copy.deepcopy(a.state_dict())  # state_dict holds live tensors, as torch.nn does
+    snapshot = {k: getattr(env, k).clone() for k in ("pos", "task", "progress", "last_action")}
+    gen_state, obs = env.gen.get_state(), a.obs
+    a.stats = None  # per-world running returns are not checkpointed (episodes restart on resume)
+    ra = a.learn(env, 2)
+
+    b = make_ppo(env, 1)
+    b.load_state_dict(state)
+    for k, v in snapshot.items():  # put the environment back where the checkpoint was taken
+        setattr(env, k, v)
+    env.gen.set_state(gen_state)
+    b.obs = obs
+    rb = b.learn(env, 2)
+    for k in ("return", "loss/value", "loss/surrogate", "lr", "kl"):
+        assert ra[k] == rb[k], k
+    for (k, p), q in zip(a.ac.state_dict().items(), b.ac.state_dict().values()):
+        assert torch.equal(p, q), k
