@@ -1,0 +1,112 @@
+"""Clusters tab: one task point cloud per GeoClustering cluster, cluster sizes and success.
+
+Reads a clustering artifact (a stage whose name contains "cluster" or "kmeans") holding
+`clusters.npz` with `labels (N,) int` (the cluster of every task of its `tasks` input), and the
+`task_samples` artifact it was made from (`tasks.npz`: `cloud (N, 1024, 3)`, `label (N, 1024)`).
+Per-cluster success is the `success_rate` in the summaries of nodes partitioned by cluster that
+take the clustering artifact as an input.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import viser
+
+from dashboard import markdown as md
+from dashboard.widgets import NONE, set_options
+from dashboard.store_view import StoreView
+from sim.constants import TABLE_TOP_Z
+
+ROOT = "/clusters"
+CLUSTER_STAGES = ("cluster", "kmeans")
+SPACING = 0.35
+"""Metres between the sample clouds laid out on a grid."""
+PALETTE = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40],
+                    [148, 103, 189], [140, 86, 75], [227, 119, 194], [127, 127, 127],
+                    [188, 189, 34], [23, 190, 207]], dtype=np.uint8)
+HAND_GREY = np.array([170, 170, 170], dtype=np.uint8)
+
+
+class ClustersTab:
+    def __init__(self, server: viser.ViserServer, view: StoreView, on_show: Callable[[str], None]):
+        self.server = server
+        self.view = view
+        self.on_show = on_show
+        self._choices: dict[str, str] = {}
+        gui = server.gui
+        self.select = gui.add_dropdown("Clustering", [NONE])
+        self.show = gui.add_button("Show samples in 3D")
+        self.info = gui.add_markdown("No clustering artifact in the store yet.")
+        self.select.on_update(lambda _: self.load())
+        self.show.on_click(lambda _: self.load())
+
+    def refresh(self) -> None:
+        found = {f"{m.get('label', m.get('stage'))} · {m['key'][:8]}": m["key"]
+                 for m in self.view.manifests()
+                 if any(s in str(m.get("stage", "")) for s in CLUSTER_STAGES)}
+        if found == self._choices:
+            return
+        self._choices = found
+        set_options(self.select, list(found), self.load)
+
+    def load(self) -> None:
+        key = self._choices.get(self.select.value)
+        self.server.scene.remove_by_name(ROOT)
+        if key is None:
+            self.info.content = "No clustering artifact in the store yet."
+            return
+        try:
+            labels, clouds, point_labels = self._read(key)
+        except (OSError, KeyError, ValueError) as exc:
+            self.info.content = f"Cannot read clustering `{key[:12]}`: {md.text(exc)}"
+            return
+        clusters = np.unique(labels)
+        success = self._success(key)
+        scene = self.server.scene
+        scene.add_frame(ROOT, show_axes=False, position=(0.0, 0.0, TABLE_TOP_Z))
+        cols = int(np.ceil(np.sqrt(len(clusters))))
+        for i, c in enumerate(clusters):
+            task = int(np.flatnonzero(labels == c)[0])
+            pts = clouds[task].astype(np.float32)
+            pts = pts - np.array([pts[:, 0].mean(), pts[:, 1].mean(), 0.0], dtype=np.float32)
+            colours = np.where((point_labels[task] == 1)[:, None], PALETTE[int(c) % len(PALETTE)],
+                               HAND_GREY)
+            offset = np.array([(i % cols) * SPACING, -(i // cols) * SPACING, 0.0])
+            scene.add_point_cloud(f"{ROOT}/c{int(c)}", points=pts, colors=colours.astype(np.uint8),
+                                  point_size=0.004, position=offset)
+            scene.add_label(f"{ROOT}/c{int(c)}/label", f"cluster {int(c)}",
+                            position=(0.0, 0.0, float(pts[:, 2].max()) + 0.03))
+        self.on_show(ROOT)
+        rows = [[int(c), int((labels == c).sum()),
+                 f"{success[str(int(c))]:.3f}" if str(int(c)) in success else "–"]
+                for c in clusters]
+        self.info.content = (f"{len(labels)} tasks in {len(clusters)} clusters"
+                             " (3D: one sample task per cluster, object points in the cluster colour)\n\n"
+                             + md.table(["cluster", "tasks", "success"], rows))
+
+    def _read(self, key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        manifest = self.view.manifest(key) or {}
+        with np.load(self.view.object_dir(key) / "clusters.npz", allow_pickle=False) as z:
+            labels = np.asarray(z["labels"]).astype(np.int64)
+        tasks_key = manifest.get("inputs", {}).get("tasks")
+        if not isinstance(tasks_key, str):
+            raise ValueError("the clustering manifest has no 'tasks' input")
+        with np.load(self.view.object_dir(tasks_key) / "tasks.npz", allow_pickle=False) as z:
+            clouds, point_labels = z["cloud"], z["label"]
+        if len(clouds) != len(labels):
+            raise ValueError(f"{len(labels)} cluster labels for {len(clouds)} tasks")
+        return labels, clouds, point_labels
+
+    def _success(self, key: str) -> dict[str, float]:
+        """partition -> success_rate from nodes that take this clustering as an input."""
+        out: dict[str, float] = {}
+        for m in self.view.manifests():
+            inputs = m.get("inputs", {})
+            if m.get("partition") is None or key not in inputs.values():
+                continue
+            value = (self.view.summary(m["key"]) or {}).get("success_rate")
+            if isinstance(value, (int, float)):
+                out.setdefault(str(m["partition"]), float(value))
+        return out

@@ -1,0 +1,155 @@
+"""Replay tab: a recorded evaluation episode in 3D, with play/pause and a frame slider.
+
+Hand bodies are drawn from their collision shapes (capsules, boxes, spheres, meshes) under one
+scene frame per body, so a frame change only moves the body frames (and swaps the point cloud).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+import trimesh
+import viser
+
+from artifacts.episodes import Episode, EpisodeError, list_episodes, read_episode
+from dashboard import markdown as md
+from dashboard.widgets import NONE, set_options
+from dashboard.store_view import StoreView
+
+ROOT = "/replay"
+HAND_COLOUR = (110, 140, 200)
+OBJECT_COLOUR = (230, 140, 40)
+CLOUD_COLOURS = np.array([[60, 90, 220], [240, 120, 20]], dtype=np.uint8)
+"""Point colour by label: 0 hand, 1 object."""
+
+
+def shape_mesh(shape: dict) -> trimesh.Trimesh:
+    """A shape of `describe_bodies` as a mesh in its own frame (docs/design.md, shape sizes)."""
+    kind, size = shape["type"], [float(s) for s in shape.get("size", [])]
+    if kind == "capsule":
+        return trimesh.creation.capsule(height=2.0 * size[1], radius=size[0], count=[12, 12])
+    if kind == "box":
+        return trimesh.creation.box(extents=[2.0 * s for s in size[:3]])
+    if kind == "sphere":
+        return trimesh.creation.icosphere(subdivisions=2, radius=size[0])
+    return trimesh.Trimesh(np.asarray(shape["vertices"], dtype=np.float32),
+                           np.asarray(shape["faces"], dtype=np.int64), process=False)
+
+
+def xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
+    return np.asarray(q, dtype=np.float64)[..., [3, 0, 1, 2]]
+
+
+class ReplayTab:
+    def __init__(self, server: viser.ViserServer, view: StoreView, on_show: Callable[[str], None]):
+        self.server = server
+        self.on_show = on_show
+        self.view = view
+        self.episode: Episode | None = None
+        self.bodies: list[viser.FrameHandle] = []
+        self.cloud: viser.PointCloudHandle | None = None
+        self._last_tick = time.monotonic()
+        self._artifacts: dict[str, str] = {}
+        gui = server.gui
+        self.artifact = gui.add_dropdown("Evaluation", [NONE])
+        self.name = gui.add_dropdown("Episode", [NONE])
+        self.playing = gui.add_checkbox("Play", initial_value=False)
+        self.fps = gui.add_slider("Frames / s", min=1, max=60, step=1, initial_value=30)
+        self.frame = gui.add_slider("Frame", min=0, max=1, step=1, initial_value=0)
+        self.show = gui.add_button("Show in 3D")
+        self.info = gui.add_markdown("No recorded episodes in the store.")
+        self.show.on_click(lambda _: self.load())
+        self.artifact.on_update(lambda _: self._list_episodes())
+        self.name.on_update(lambda _: self.load())
+        self.frame.on_update(lambda _: self.show_frame(int(self.frame.value)))
+
+    def refresh(self) -> None:
+        """Re-list the artifacts that hold recorded episodes."""
+        found = {}
+        for m in self.view.manifests():
+            key = str(m.get("key", ""))
+            if list_episodes(self.view.object_dir(key)):
+                found[f"{m.get('label', m.get('stage'))} · {key[:8]}"] = key
+        if found == self._artifacts:
+            return
+        self._artifacts = found
+        set_options(self.artifact, list(found), self._list_episodes)
+
+    def _list_episodes(self) -> None:
+        key = self._artifacts.get(self.artifact.value)
+        names = list_episodes(self.view.object_dir(key)) if key else []
+        set_options(self.name, names, self.load)
+
+    def load(self) -> None:
+        """Read the selected episode and build its scene (bodies, goal, cloud)."""
+        key = self._artifacts.get(self.artifact.value)
+        self.server.scene.remove_by_name(ROOT)
+        self.bodies, self.cloud, self.episode = [], None, None
+        if key is None or self.name.value == NONE:
+            return
+        try:
+            ep = read_episode(self.view.object_dir(key), self.name.value)
+        except EpisodeError as exc:
+            self.info.content = f"Cannot show this episode: {md.text(exc)}"
+            return
+        scene = self.server.scene
+        scene.add_frame(ROOT, show_axes=False)
+        self.on_show(ROOT)
+        for i, body in enumerate(ep.bodies):
+            frame = scene.add_frame(f"{ROOT}/bodies/b{i}", show_axes=False)
+            colour = OBJECT_COLOUR if i == ep.object_body else HAND_COLOUR
+            for j, shape in enumerate(body["shapes"]):
+                mesh = shape_mesh(shape)
+                xf = np.asarray(shape["xform"], dtype=np.float64)
+                scene.add_mesh_simple(f"{ROOT}/bodies/b{i}/s{j}", mesh.vertices, mesh.faces,
+                                      color=colour, position=xf[:3], wxyz=xyzw_to_wxyz(xf[3:]))
+            self.bodies.append(frame)
+        scene.add_icosphere(f"{ROOT}/goal", radius=0.015, color=(220, 30, 30),
+                            position=tuple(float(v) for v in ep.goal))
+        if ep.cloud is not None:
+            self.cloud = scene.add_point_cloud(
+                f"{ROOT}/cloud", points=ep.cloud[0].astype(np.float32),
+                colors=CLOUD_COLOURS[np.clip(ep.cloud_label[0], 0, 1)], point_size=0.004)
+        self.episode = ep
+        self.frame.max = max(1, ep.num_steps - 1)
+        self.frame.value = 0
+        self.show_frame(0)
+
+    def show_frame(self, t: int) -> None:
+        """Pose every body (and the cloud) as recorded at step `t`."""
+        ep = self.episode
+        if ep is None:
+            return
+        t = int(np.clip(t, 0, ep.num_steps - 1))
+        q = ep.body_q[t]
+        with self.server.atomic():
+            for frame, pose in zip(self.bodies, q):
+                frame.position = pose[:3].astype(np.float64)
+                frame.wxyz = xyzw_to_wxyz(pose[3:])
+            if self.cloud is not None:
+                self.cloud.points = ep.cloud[t].astype(np.float32)
+                self.cloud.colors = CLOUD_COLOURS[np.clip(ep.cloud_label[t], 0, 1)]
+        dist = float(np.linalg.norm(ep.object_pos[t] - ep.goal))
+        self.info.content = (
+            f"Frame {t} / {ep.num_steps - 1} · success **{bool(ep.success[t])}**"
+            f" (final {bool(ep.success[-1])}) · object–goal distance {dist:.3f} m"
+        )
+
+    def object_position(self) -> np.ndarray | None:
+        """Scene position of the object's body frame (None without an object body)."""
+        ep = self.episode
+        if ep is None or ep.object_body is None:
+            return None
+        return np.asarray(self.bodies[ep.object_body].position)
+
+    def tick(self) -> None:
+        """Advance playback by the time since the last tick (called ~30 times a second)."""
+        now = time.monotonic()
+        if not self.playing.value or self.episode is None:
+            self._last_tick = now
+            return
+        if now - self._last_tick >= 1.0 / float(self.fps.value):
+            self._last_tick = now
+            self.frame.value = (int(self.frame.value) + 1) % self.episode.num_steps

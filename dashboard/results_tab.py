@@ -1,0 +1,44 @@
+"""Results tab: the Markdown tables of the report stage's artifacts."""
+
+from __future__ import annotations
+
+import viser
+
+from dashboard import markdown as md
+from dashboard.widgets import NONE, set_options
+from dashboard.store_view import StoreView
+
+REPORT_STAGES = ("report",)
+MAX_BYTES = 1 << 20
+"""Report files larger than this are not shown."""
+
+
+class ResultsTab:
+    def __init__(self, server: viser.ViserServer, view: StoreView):
+        self.view = view
+        self._choices: dict[str, str] = {}
+        self.select = server.gui.add_dropdown("Report", [NONE])
+        self.body = server.gui.add_markdown("No report artifact in the store yet.")
+        self.select.on_update(lambda _: self.load())
+
+    def refresh(self) -> None:
+        found = {f"{m.get('label', m.get('stage'))} · {m['key'][:8]}": m["key"]
+                 for m in self.view.manifests()
+                 if any(s in str(m.get("stage", "")) for s in REPORT_STAGES)}
+        if found == self._choices:
+            return
+        self._choices = found
+        set_options(self.select, list(found), self.load)
+
+    def load(self) -> None:
+        key = self._choices.get(self.select.value)
+        if key is None:
+            self.body.content = "No report artifact in the store yet."
+            return
+        folder = self.view.object_dir(key)
+        parts = []
+        for path in sorted(folder.rglob("*.md")):
+            if path.is_symlink() or path.stat().st_size > MAX_BYTES:
+                continue
+            parts.append(f"#### {md.text(path.relative_to(folder))}\n\n{md.text(path.read_text())}")
+        self.body.content = "\n\n".join(parts) or f"Report `{key[:12]}` has no Markdown files."

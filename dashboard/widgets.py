@@ -1,0 +1,24 @@
+"""Small helpers over viser widgets."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import viser
+
+NONE = "(none)"
+"""The option a dropdown shows when there is nothing to choose."""
+
+
+def set_options(dropdown: viser.GuiDropdownHandle, options: Sequence[str],
+                on_same: Callable[[], None]) -> None:
+    """Replace a dropdown's options, keeping its value where it is still offered.
+
+    When the value changes, viser calls the dropdown's update callbacks; when it does not,
+    `on_same()` is called instead, so the view is refreshed exactly once either way.
+    """
+    options = list(options) or [NONE]
+    current = dropdown.value
+    dropdown.options = options
+    if dropdown.value == current:
+        on_same()
