@@ -6,7 +6,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Literal
 
 import numpy as np
 
@@ -25,7 +25,7 @@ DEFAULT_UNSEEN = ("bucket", "gear", "wrench", "stool", "snowman", "star_prism", 
 
 @dataclass
 class DatasetParams:
-    source: str = "procedural"
+    source: Literal["procedural", "folder"] = "procedural"
     """"procedural" (the built-in families) or "folder" (the meshes under `folder`)."""
     seed: int = 0
     """Seed of the whole dataset (categories per slot, scales, every instance's shape)."""

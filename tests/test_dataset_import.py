@@ -1,0 +1,75 @@
+"""Mesh-folder import: good meshes become a dataset; bad files are skipped and named, with why."""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from stages.dataset import DatasetParams, build_dataset, with_folder_hash
+from stages.objects.artifact import read_dataset
+from stages.objects.decompose import CoacdParams, decompose
+from stages.objects.geometry import is_convex
+
+
+@pytest.fixture
+def folder(tmp_path):
+    root = tmp_path / "meshes"
+    for sub in ("box", "ball", "can", "bracket", "junk"):
+        (root / sub).mkdir(parents=True)
+    trimesh.creation.box((0.3, 0.2, 0.1)).export(root / "box" / "crate.stl")
+    trimesh.creation.icosphere(2).export(root / "ball" / "orb.ply")
+    trimesh.creation.cylinder(0.5, 2.0, sections=24).export(root / "can" / "tin.obj")
+    ell = trimesh.boolean.union([trimesh.creation.box((1.0, 0.3, 0.3)),
+                                 trimesh.creation.box((0.3, 0.3, 1.0), transform=trimesh.transformations.translation_matrix((0.35, 0, 0.35)))])
+    ell.export(root / "bracket" / "ell.glb")
+    (root / "junk" / "broken.obj").write_text("v 0 0 0\nv 1 0 0\nf 1 2 7\nthis is not an obj file\n")
+    (root / "junk" / "empty.stl").write_bytes(b"")
+    return root
+
+
+def test_import_keeps_good_meshes_and_reports_bad_files(folder, tmp_path):
+    out = tmp_path / "ds"
+    out.mkdir()
+    summary = build_dataset(with_folder_hash(DatasetParams(source="folder", folder=str(folder))), out,
+                            coacd_cache=tmp_path / "coacd")
+    rep = summary["import"]
+    assert rep["files"] == 6 and rep["imported"] == 4
+    skipped = {s["file"]: s["reason"] for s in rep["skipped"]}
+    assert set(skipped) == {"junk/broken.obj", "junk/empty.stl"}
+    assert "empty" in skipped["junk/empty.stl"]
+    assert "cannot be parsed" in skipped["junk/broken.obj"]
+    ds = read_dataset(out)
+    assert sorted(o["category"] for o in ds.objects) == ["ball", "box", "bracket", "can"]
+    for o, (v, f), pieces in zip(ds.objects, ds.visual, ds.pieces):
+        tm = trimesh.Trimesh(v, f, process=False)
+        assert tm.is_watertight and tm.volume > 0
+        assert np.linalg.norm(v, axis=1).max() == pytest.approx(o["scale"], rel=1e-4)
+        assert all(is_convex(p) for p in pieces) and o["mass"] > 0
+    ell = next(p for o, p in zip(ds.objects, ds.pieces) if o["category"] == "bracket")
+    assert len(ell) >= 2      # the L is concave: CoACD splits it
+    # the decomposition is cached by content
+    unit = trimesh.load(folder / "box" / "crate.stl")
+    first, hit0 = decompose((unit.vertices, unit.faces), CoacdParams(), tmp_path / "coacd2")
+    again, hit1 = decompose((unit.vertices, unit.faces), CoacdParams(), tmp_path / "coacd2")
+    assert (hit0, hit1) == (False, True) and np.allclose(first[0][0], again[0][0])
+
+
+def test_folder_content_enters_the_params(folder):
+    p0 = with_folder_hash(DatasetParams(source="folder", folder=str(folder)))
+    (folder / "box" / "crate.stl").write_bytes((folder / "box" / "crate.stl").read_bytes() + b"\0")
+    assert with_folder_hash(p0).folder_hash != p0.folder_hash
+
+
+def test_cli_imports_into_the_store(folder, tmp_path, capsys, monkeypatch):
+    from workflow.cli import main
+    monkeypatch.setenv("DEXFORGE_COACD_CACHE", str(tmp_path / "coacd"))
+    (folder / "bracket" / "ell.glb").unlink()     # keep the CLI test fast (no concave mesh)
+    rc = main(["import-meshes", str(folder), "--name", "mine", "--store", str(tmp_path / "store"), "--unseen", "can"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "skipped  junk/broken.obj" in out and "skipped  junk/empty.stl" in out
+    manifests = list((tmp_path / "store").rglob("manifest.json"))
+    assert len(manifests) == 1
+    objects = json.loads((manifests[0].parent / "objects.json").read_text())
+    assert {o["category"]: o["split"] for o in objects} == {"ball": "train", "box": "train", "can": "test_unseen"}
