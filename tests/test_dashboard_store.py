@@ -1,0 +1,84 @@
+"""The dashboard's view of a store: node states from locks and manifests, live metrics curves."""
+
+import numpy as np
+
+from artifacts.metrics import MetricsWriter
+from dashboard.curves import CurveModel
+from dashboard.store_view import StoreView
+from dashboard_testing import StoreBuilder, build_demo_store, curve, key_of
+
+
+def test_node_states_and_order(tmp_path):
+    run_id, keys = build_demo_store(tmp_path)
+    b = StoreBuilder(tmp_path)  # a second run: one failed node, one still running
+    b.artifact("boom", "specialist", label="gigsl2.specialist[0]", partition="0", publish=False,
+               state="failed")
+    b.record.set_node("gigsl2.specialist[0]", error="RuntimeError: NaN in actions")
+    live_key = key_of("live")
+    b.artifact("live", "specialist", label="gigsl2.specialist[1]", partition="1", publish=False,
+               state="running", reason="new: no earlier run recorded this node")
+    view = StoreView(tmp_path)
+    with b.store.lock(live_key):
+        runs = view.runs()
+        assert [r.run_id for r in runs] == [b.record.run_id, run_id]  # newest first
+        states = {n.label: (n.state, n.why) for n in runs[0].nodes}
+        assert states["gigsl2.specialist[1]"][0] == "running"
+        assert states["gigsl2.specialist[0]"] == ("failed", "RuntimeError: NaN in actions")
+        assert runs[0].status == "running"
+    assert {n.label: n.state for n in view.runs()[0].nodes}["gigsl2.specialist[1]"] == "failed"
+
+    first = runs[1]
+    assert first.status == "complete"
+    labels = [n.label for n in first.nodes]
+    assert labels.index("task_samples") < labels.index("gigsl0.specialist[0]") < labels.index("gigsl0.distill")
+    by_label = {n.label: n for n in first.nodes}
+    assert by_label["task_samples"].state == "cached" and by_label["task_samples"].why == "cache hit"
+    assert by_label["gigsl1.distill"].state == "stale"
+    assert "distill.lr" in by_label["gigsl1.distill"].why
+    assert by_label["gigsl0.distill"].key == keys["distill"]
+
+
+def test_curves_lay_segments_end_to_end_and_mark_gigsl_rounds(tmp_path):
+    run_id, _ = build_demo_store(tmp_path)
+    view = StoreView(tmp_path)
+    model = CurveModel(view)
+    model.set_nodes(view.runs()[0].nodes)
+    assert model.refresh() and not model.refresh()  # unchanged files are not re-read
+    data = model.plot("success_rate", "iteration", smoothing=0.6)
+    assert "gigsl0.specialist[0]" in data.labels and "gigsl0.specialist[1] (raw)" in data.labels
+    distill = next(o for _, o in data.columns if o["label"] == "gigsl0.distill")
+    assert distill["width"] > 2  # the generalist is highlighted
+    assert "gigsl0.specialist[0] level" in data.labels
+    # specialists take iterations 0..59, distill follows them, then the gigsl1 round begins
+    assert data.boundaries == [100.0]
+    x_distill = data.x[np.isfinite(data.columns[data.labels.index("gigsl0.distill")][0])]
+    assert x_distill.min() == 60.0 and x_distill.max() == 99.0
+    assert "GiGSL iteration" in data.labels
+    assert "loss/policy" in model.fields()
+
+
+def test_live_metrics_grow_while_the_stage_runs(tmp_path):
+    b = StoreBuilder(tmp_path)
+    key = key_of("live")
+    b.artifact("live", "specialist", label="gigsl0.specialist[0]", partition="0", publish=False,
+               state="running")
+    view = StoreView(tmp_path)
+    model = CurveModel(view)
+    writer = MetricsWriter(b.store.scratch_dir(key) / "metrics.mcap", "specialist", "0",
+                           chunk_size=1 << 20, flush_interval_s=3600)
+    records = curve(50, seed=1)
+    with b.store.lock(key):
+        model.set_nodes(view.runs()[0].nodes)
+        assert not model.refresh() and model.series == []  # nothing written yet
+        sizes = []
+        for chunk in (records[:10], records[10:30]):
+            for r in chunk:
+                writer.log(r)
+            writer.flush()  # the tail of the file is an unfinished MCAP: no summary, no footer
+            assert model.refresh()
+            sizes.append(len(model.series[0].records))
+        assert sizes == [10, 30]
+        with open(writer.path, "ab") as f:
+            f.write(b"\x06\x40\x00\x00")  # a torn record at the tail is skipped quietly
+        model.refresh()
+        assert len(model.series[0].records) == 30
