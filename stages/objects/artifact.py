@@ -21,11 +21,13 @@ import zipfile
 from dataclasses import dataclass
 from io import BytesIO
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .build import ObjectGeometry
-from .geometry import Mesh
+if TYPE_CHECKING:      # reading an artifact (e.g. on a GPU machine) needs neither manifold3d nor trimesh
+    from .build import ObjectGeometry
+    from .geometry import Mesh
 
 SPLITS = ("train", "test_seen", "test_unseen")
 
