@@ -1,7 +1,7 @@
 """Run records: `runs/<run_id>.json`, one per `workflow run`, rewritten atomically as it goes.
 
 A record holds the config name, tags, start/finish times, status (`running`, `complete`,
-`failed`, `dry-run`) and per node label: stage, partition, key, state (`hit`, `computed`,
+`failed`, `interrupted`) and per node (`label` or `label[partition]`): label, stage, partition, key, state (`hit`, `computed`,
 `failed`, `pending`), duration, the miss reason, and the key components (used to explain the
 next miss of the same label).
 """
@@ -47,8 +47,9 @@ class RunRecord:
         self.runs_dir.mkdir(parents=True, exist_ok=True)
         write_json_durable(self.path, self.data)
 
-    def set_node(self, label: str, **fields: Any) -> None:
-        self.data["nodes"].setdefault(label, {}).update(fields)
+    def set_node(self, name: str, /, **fields: Any) -> None:
+        """Update the entry of node `name` (`label` or `label[partition]`)."""
+        self.data["nodes"].setdefault(name, {}).update(fields)
         self.save()
 
     def finish(self, status: str, error: str | None = None) -> None:

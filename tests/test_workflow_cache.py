@@ -9,7 +9,7 @@ from toy.harness import executions, last_run, run_labels, write_config
 
 from workflow.cli import main
 
-ALL = {"source", "power0", "power1", "power2", "merge", "train", "iter0.refine", "iter1.refine", "iter2.refine"}
+ALL = {"source", "power[0]", "power[1]", "power[2]", "merge", "train", "iter0.refine", "iter1.refine", "iter2.refine"}
 
 
 @pytest.fixture
@@ -48,7 +48,7 @@ def test_param_change_reruns_that_stage_and_descendants_only(toy, capsys):
     assert main(["status", str(changed), "--store", str(store)]) == 0
     status = capsys.readouterr().out
     for k in range(3):
-        assert any(f"power{k}" in line and "param power: 2 -> 3" in line for line in status.splitlines())
+        assert any(f"power[{k}]" in line and "param power: 2 -> 3" in line for line in status.splitlines())
     assert any("merge" in line and "input parts changed" in line for line in status.splitlines())
     assert any(line.split()[:2] == ["hit", "source"] for line in status.splitlines())
     before = len(executions(log))
@@ -62,8 +62,8 @@ def test_force_and_from(toy, capsys):
     cfg = write_config(tmp / "toy.toml", train={"steps": 2})
     assert run(cfg) == 0
     before = len(executions(log))
-    assert run(cfg, "--force", "power1") == 0
-    assert [l for l, _k, _w in executions(log)[before:]] == ["power1"]
+    assert run(cfg, "--force", "power[1]") == 0
+    assert [l for l, _k, _w in executions(log)[before:]] == ["power[1]"]
     before = len(executions(log))
     assert run(cfg, "--from", "toy_merge") == 0
     assert {l for l, _k, _w in executions(log)[before:]} == {"merge", "iter0.refine", "iter1.refine", "iter2.refine"}

@@ -25,7 +25,7 @@ def _run(tmp_path, executor: str) -> dict:
 def test_executors_agree_on_keys(tmp_path):
     pytest.importorskip("ray")
     serial, process, ray_ = (_run(tmp_path, e) for e in ("serial", "process", "ray"))
-    assert set(serial["keys"]) >= {"power0", "power1", "power2", "merge"}
+    assert set(serial["keys"]) >= {"power[0]", "power[1]", "power[2]", "merge"}
     assert serial["keys"] == process["keys"] == ray_["keys"]
     assert serial["labels"] == process["labels"] == ray_["labels"]
     assert serial["pids"] == {serial["driver"]}  # in-process

@@ -25,18 +25,18 @@ def test_corruption_is_reported_with_key_and_listed_by_verify(toy, capsys):
     cfg = write_config(tmp / "toy.toml", with_train=False, max_iterations=1)
     assert wf("run", str(cfg)) == 0
     assert wf("verify") == 0
-    key = last_run(store)["nodes"]["power1"]["key"]
+    key = last_run(store)["nodes"]["power[1]"]["key"]
     payload = Store(store).object_dir(key) / "values.json"
     payload.write_text(payload.read_text().replace("]", ", 1]"))
     capsys.readouterr()
     assert wf("run", str(cfg)) == 1  # the corrupt artifact is never used as a hit
     err = capsys.readouterr().err
-    assert key in err and "values.json" in err and "--force power1" in err
+    assert key in err and "values.json" in err and "--force power[1]" in err
     assert wf("verify") == 1
     out = capsys.readouterr().out
-    assert f"corrupt {key} (power1)" in out and "values.json fails its sha256 check" in out
+    assert f"corrupt {key} (power[1])" in out and "values.json fails its sha256 check" in out
     assert "1 corrupt" in out
-    assert wf("run", str(cfg), "--force", "power1") == 0  # the fix the message names works
+    assert wf("run", str(cfg), "--force", "power[1]") == 0  # the fix the message names works
     assert wf("verify") == 0
 
 

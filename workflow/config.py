@@ -173,7 +173,10 @@ def from_dict(cls: type, data: Any, path: str = "") -> Any:
             raise ConfigError(f"unknown config key {sub!r}{hint}; valid keys"
                               f"{' under ' + repr(path) if path else ''}: {', '.join(allowed)}")
         kwargs[k] = _coerce(hints[k], v, sub)
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as e:  # a dataclass __post_init__ rejecting a value
+        raise ConfigError(f"{where}: {e}") from None
 
 
 def _coerce(tp: Any, v: Any, path: str) -> Any:

@@ -85,8 +85,16 @@ def _stage_traceback(exc: BaseException) -> str:
     return "".join(traceback.format_exception(type(exc), exc, tb))
 
 
+def setup_logging() -> None:
+    """Stage loggers print INFO to stderr, in the CLI process and in workers alike."""
+    root = logging.getLogger()
+    if not root.handlers:
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
+
+
 def execute(task: Task) -> Outcome:
     """Compute and publish `task.key` unless it is (or meanwhile became) published."""
+    setup_logging()
     store = Store(task.store_root)
     waited = []
     with store.lock(task.key, on_wait=lambda: waited.append(True)):

@@ -31,7 +31,7 @@ class Pending(Exception):
 
     def __init__(self, node: "Node"):
         self.node = node
-        super().__init__(f"result of {node.label} is not cached yet")
+        super().__init__(f"result of {node.name} is not cached yet")
 
 
 class StageFailed(Exception):
@@ -40,7 +40,7 @@ class StageFailed(Exception):
     def __init__(self, node: "Node", error: str):
         self.node = node
         self.error = error
-        super().__init__(f"stage {node.label} ({node.stage.name}, key {node.key[:12]}) failed:\n{error}")
+        super().__init__(f"stage {node.name} ({node.stage.name}, key {node.key[:12]}) failed:\n{error}")
 
 
 @dataclasses.dataclass(eq=False)
@@ -61,7 +61,12 @@ class Node:
     summary: dict | None = None
 
     def __repr__(self) -> str:
-        return f"Node({self.label}, {self.key[:10]}, {self.state})"
+        return f"Node({self.name}, {self.key[:10]}, {self.state})"
+
+    @property
+    def name(self) -> str:
+        """The node's identity in the graph and in run records: `label` or `label[partition]`."""
+        return self.label if self.partition is None else f"{self.label}[{self.partition}]"
 
     def parents(self) -> list["Node"]:
         out = []
@@ -71,7 +76,9 @@ class Node:
 
 
 def _matches(node: Node, patterns: Iterable[str]) -> bool:
-    return any(p == node.stage.name or fnmatch.fnmatchcase(node.label, p) for p in patterns)
+    """A `--force`/`--from` selector: a stage name, a label or `label[partition]`, or a label glob."""
+    return any(p in (node.stage.name, node.label, node.name) or fnmatch.fnmatchcase(node.label, p)
+               for p in patterns)
 
 
 class Graph:
@@ -91,7 +98,7 @@ class Graph:
         self.out = out or (lambda s: print(s, flush=True))
         self.nodes: list[Node] = []
         self._labels: dict[str, Node] = {}
-        self._sources: dict[tuple, dict[str, str]] = {}
+        self._sources: dict[str, dict[str, str]] = {}
         self._done_keys: set[str] = set()
         own = record.run_id if record else None
         self._history = [r for r in load_runs(store.runs_dir) if r.get("run_id") != own]
@@ -106,28 +113,30 @@ class Graph:
             raise TypeError(f"node {label or stage.name}: params must be {stage.params.__name__}, "
                             f"got {type(params).__name__}")
         partition = None if partition is None else str(partition)
-        label = label or (stage.name if partition is None else f"{stage.name}[{partition}]")
-        if label in self._labels:
-            raise ValueError(f"node label {label!r} is declared twice; labels must be unique")
+        label = label or stage.name
+        name = label if partition is None else f"{label}[{partition}]"
+        if name in self._labels:
+            raise ValueError(f"node {name!r} is declared twice; a label (with its partition) must be unique")
         inputs = dict(inputs or {})
         input_keys: dict[str, str | list[str]] = {}
-        for name, v in inputs.items():
+        for iname, v in inputs.items():
             nodes = v if isinstance(v, list) else [v]
             for n in nodes:
-                if not isinstance(n, Node) or self._labels.get(n.label) is not n:
-                    raise TypeError(f"node {label}: input {name!r} must be a Node of this graph, got {n!r}")
-            input_keys[name] = [n.key for n in v] if isinstance(v, list) else v.key
-        src_id = (stage.name, stage.sources)
-        if src_id not in self._sources:
-            self._sources[src_id] = source_files_hashes(stage.name, stage.sources)
-        files = self._sources[src_id]
+                if not isinstance(n, Node) or self._labels.get(n.name) is not n:
+                    raise TypeError(f"node {name}: input {iname!r} must be a Node of this graph, got {n!r}")
+            input_keys[iname] = [n.key for n in v] if isinstance(v, list) else v.key
+        files: dict[str, str] = {}
+        for src in stage.sources:  # each declared path hashed once per graph
+            if src not in self._sources:
+                self._sources[src] = source_files_hashes(stage.name, (src,))
+            files.update(self._sources[src])
         comps = key_components(stage, params, partition, input_keys, files)
         node = Node(label, stage, params, partition, inputs, cache_key(comps), comps, files)
         node.from_root = _matches(node, self.from_) or any(p.from_root for p in node.parents())
         node.forced = node.from_root or _matches(node, self.force)
         self.nodes.append(node)
-        self._labels[label] = node
-        self._record(node, state="pending", stage=stage.name, partition=partition, key=node.key,
+        self._labels[name] = node
+        self._record(node, state="pending", label=label, stage=stage.name, partition=partition, key=node.key,
                      components=comps, source_files=files)
         return node
 
@@ -218,7 +227,7 @@ class Graph:
             n.summary = self.store.open(n.key).summary  # verifies checksums
         except CorruptArtifactError as e:
             self._line("CORRUPT", n)
-            raise CorruptArtifactError(n.key, e.problems, label=n.label) from None
+            raise CorruptArtifactError(n.key, e.problems, label=n.name) from None
         n.state = "hit"
         self._line("hit", n)
         self._record(n, state="hit", reason=None, duration_s=0.0)
@@ -242,7 +251,7 @@ class Graph:
             if not _is_worker_death(e):
                 raise
         for note in o.notes:
-            self.out(f"          {n.label}: {note}")
+            self.out(f"           {n.name}: {note}")
         n.state = o.state
         if o.state == "failed":
             self._line("FAILED", n, f"{o.duration_s:.1f} s")
@@ -262,7 +271,7 @@ class Graph:
             return "forced (--from)" if n.from_root else "forced (--force)"
         prev = None
         for run in reversed(self._history):
-            rec = run.get("nodes", {}).get(n.label)
+            rec = run.get("nodes", {}).get(n.name)
             if rec and rec.get("components"):
                 prev = rec
                 break
@@ -278,11 +287,11 @@ class Graph:
         return "; ".join(reasons) or "key changed"
 
     def _line(self, what: str, n: Node, extra: str | None = None) -> None:
-        self.out(f"  {what:<8} {n.label:<32} {n.key[:10]}" + (f"  {extra}" if extra else ""))
+        self.out(f"  {what:<8} {n.name:<32} {n.key[:10]}" + (f"  {extra}" if extra else ""))
 
     def _record(self, n: Node, **fields: Any) -> None:
         if self.record is not None:
-            self.record.set_node(n.label, **fields)
+            self.record.set_node(n.name, **fields)
 
     def unmatched_selectors(self) -> list[str]:
         """`--force` / `--from` patterns that matched no declared node."""

@@ -32,7 +32,7 @@ def run_config(loaded: LoadedConfig, store: Store, *, executor: str = "serial", 
             g.flush()
         except Pending as p:
             g.flush()
-            out(f"  expansion stops at {p.node.label}: its result is not cached, so the nodes "
+            out(f"  expansion stops at {p.node.name}: its result is not cached, so the nodes "
                 f"that depend on it are not known yet (pending)")
     except (StageFailed, CorruptArtifactError) as e:
         if record:

@@ -18,9 +18,10 @@ SOURCES = ["tests/toy/pipeline.py"]
 
 def _trace(ctx, what: str = "run") -> None:
     path = os.environ.get("TOY_EXEC_LOG")
+    name = ctx.label if ctx.partition is None else f"{ctx.label}[{ctx.partition}]"
     if path:
         with open(path, "a") as f:
-            f.write(f"{ctx.label} {ctx.key} {os.getpid()} {what}\n")
+            f.write(f"{name} {ctx.key} {os.getpid()} {what}\n")
 
 
 @dataclass
@@ -159,7 +160,7 @@ class ToyConfig:
 
 def build(cfg: ToyConfig, g) -> None:
     src = g.node(source_stage, cfg.source, label="source")
-    parts = [g.node(power_stage, cfg.power, label=f"power{k}", partition=k, inputs={"source": src})
+    parts = [g.node(power_stage, cfg.power, label="power", partition=k, inputs={"source": src})
              for k in range(cfg.partitions)]
     prev = g.node(merge_stage, cfg.merge, label="merge", inputs={"parts": parts})
     if cfg.with_train:

@@ -56,7 +56,9 @@ def _verify(args) -> int:
         problems = store.verify(key)
         if problems:
             corrupt += 1
-            label = (store.manifest(key).get("label") if store.has(key) else None) or "?"
+            m = store.manifest(key) if store.has(key) else {}
+            label = m.get("label") or "?"
+            label += f"[{m['partition']}]" if m.get("partition") is not None else ""
             print(f"corrupt {key} ({label}): " + "; ".join(problems))
             if args.delete:
                 store.delete(key)
