@@ -94,12 +94,14 @@ class RayExecutor:
                      runtime_env={"env_vars": {"PYTHONPATH": path}})
         self.jobs = int(ray.cluster_resources().get("CPU", 1))
         self._has_gpu = ray.cluster_resources().get("GPU", 0) > 0
-        self._remote = ray.remote(max_retries=max_retries)(execute)
+        self._remote = ray.remote(num_cpus=1, max_retries=max_retries)(execute)
+        # a fresh worker per GPU task: warp/CUDA state does not leak from one stage to the next
+        self._remote_gpu = ray.remote(num_cpus=1, num_gpus=1, max_calls=1, max_retries=max_retries)(execute)
 
     def submit(self, task: Task) -> Future:
         import_stage(task.stage_module, task.stage_name)
-        opts = {"num_cpus": 1, "num_gpus": 1 if (task.gpu and self._has_gpu) else 0}
-        return self._remote.options(**opts).remote(task).future()
+        remote = self._remote_gpu if (task.gpu and self._has_gpu) else self._remote
+        return remote.remote(task).future()
 
     def close(self) -> None:
         if self._owns:

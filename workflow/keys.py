@@ -88,7 +88,12 @@ def key_components(stage, params: Any, partition: str | None, inputs: dict[str, 
 
 
 def cache_key(components: dict) -> str:
-    return sha256_text(canonical_json(components))
+    try:
+        text = canonical_json(components)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"stage {components['stage']}: params must be plain data (numbers, strings, "
+                        f"bools, lists, dicts, nested dataclasses) to enter the cache key: {e}") from None
+    return sha256_text(text)
 
 
 def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
