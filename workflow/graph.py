@@ -216,7 +216,7 @@ class Graph:
             else:
                 n.state = "pending"
                 reason = self._reason(n)
-                self._line("pending", n, reason)
+                self._line("running" if self.store.is_running(n.key) else "pending", n, reason)
                 self._record(n, state="pending", reason=reason)
         for t in targets:
             if t.state != "hit":
