@@ -27,6 +27,10 @@ def test_sigkill_leaves_no_false_hit_and_resume_skips_done_work(tmp_path):
     cfg = write_config(tmp_path / "toy.toml", max_iterations=1, train={"steps": steps, "lr": lr, "sleep_s": 0.04})
     proc = popen("run", str(cfg), "--store", str(store_dir), log=log)
     train_steps = lambda: [w for l, _k, w in executions(log) if l == "train"]
+    _wait_for(lambda: len(train_steps()) >= 3)
+    live = cli("status", str(cfg), "--store", str(store_dir), log=log)
+    assert any(l.split()[:2] == ["running", "train"] for l in live.stdout.splitlines()), live.stdout
+    assert len(train_steps()) < steps
     _wait_for(lambda: len(train_steps()) >= 35)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
