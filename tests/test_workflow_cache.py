@@ -106,3 +106,24 @@ def test_stage_failure_names_label_key_and_stage_traceback(toy, capsys):
     assert rec["nodes"]["iter0.refine"]["state"] == "pending"
     assert not (store / "objects" / key[:2] / key).exists()
     assert json.loads((store / "objects").joinpath(rec["nodes"]["source"]["key"][:2], rec["nodes"]["source"]["key"], "summary.json").read_text())["total"] == 10
+
+
+def test_declaration_errors(tmp_path):
+    from dataclasses import replace
+
+    from toy.pipeline import MergeParams, PowerParams, power_stage, source_stage
+
+    from artifacts.store import Store
+    from workflow.graph import Graph
+
+    g = Graph(Store(tmp_path), out=lambda s: None)
+    src = g.node(source_stage, label="source")
+    g.node(power_stage, label="power", partition=0, inputs={"source": src})
+    with pytest.raises(ValueError, match=r"'power\[0\]' is declared twice"):
+        g.node(power_stage, label="power", partition=0, inputs={"source": src})
+    with pytest.raises(TypeError, match="params must be PowerParams"):
+        g.node(power_stage, MergeParams(), label="p2")
+    with pytest.raises(ValueError, match="two different stages are named 'toy_power'"):
+        g.node(replace(power_stage, code_version="2"), PowerParams(), label="p3", inputs={"source": src})
+    with pytest.raises(FileNotFoundError, match="declares source 'no/such.py'"):
+        g.node(replace(source_stage, name="other", sources=("no/such.py",)), label="x")

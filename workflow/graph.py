@@ -99,6 +99,7 @@ class Graph:
         self.nodes: list[Node] = []
         self._labels: dict[str, Node] = {}
         self._sources: dict[str, dict[str, str]] = {}
+        self._stages: dict[str, Stage] = {}
         self._done_keys: set[str] = set()
         own = record.run_id if record else None
         self._history = [r for r in load_runs(store.runs_dir) if r.get("run_id") != own]
@@ -108,6 +109,9 @@ class Graph:
     def node(self, stage: Stage, params: Any = None, *, label: str | None = None,
              partition: str | int | None = None, inputs: dict[str, "Node | list[Node]"] | None = None) -> Node:
         """Declare a node and compute its key; nothing runs."""
+        if self._stages.setdefault(stage.name, stage) != stage:
+            raise ValueError(f"two different stages are named {stage.name!r} "
+                             f"({self._stages[stage.name].module} and {stage.module}); their keys would collide")
         params = stage.params() if params is None else params
         if not isinstance(params, stage.params):
             raise TypeError(f"node {label or stage.name}: params must be {stage.params.__name__}, "
