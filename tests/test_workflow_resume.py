@@ -23,7 +23,7 @@ def _wait_for(pred, timeout: float = 60.0) -> None:
 def test_sigkill_leaves_no_false_hit_and_resume_skips_done_work(tmp_path):
     """Acceptances 3 and 7."""
     log, store_dir = tmp_path / "exec.log", tmp_path / "store"
-    steps, lr = 60, 0.1
+    steps, lr = 100, 0.1
     cfg = write_config(tmp_path / "toy.toml", max_iterations=1, train={"steps": steps, "lr": lr, "sleep_s": 0.04})
     proc = popen("run", str(cfg), "--store", str(store_dir), log=log)
     train_steps = lambda: [w for l, _k, w in executions(log) if l == "train"]
@@ -39,7 +39,7 @@ def test_sigkill_leaves_no_false_hit_and_resume_skips_done_work(tmp_path):
     assert not store.has(key) and not store.object_dir(key).exists()  # no false hit
     assert not store.is_running(key)
     ckpt_steps = Checkpointer(store.scratch_dir(key)).steps()
-    assert len(ckpt_steps) == 2
+    assert len(ckpt_steps) >= 2  # the last two (a third only if killed between save and prune)
     done_before = len(train_steps())
     # acceptance 7: the killed stage's live metrics read up to the last complete message
     live = read_metrics(store.scratch_dir(key) / "metrics.mcap")["/metrics/toy_train/-"]
