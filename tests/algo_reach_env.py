@@ -63,7 +63,7 @@ class PointMassReach:
         return self.observe(), reward, done, info
 
 
-@pytest.fixture(autouse=True)
+@pytest.fixture(autouse=True, scope="module")
 def one_thread():
     """Small-network tests run far faster on one thread on the shared 2-core CI machine."""
     n = torch.get_num_threads()

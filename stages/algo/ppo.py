@@ -6,15 +6,15 @@ reduced once per iteration.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
-from typing import Callable
 
 import torch
 from torch import Tensor
 
 from .actor_critic import ActorCritic
-from .vecenv import Obs, VecEnv
+from .learner import OnPolicyLearner
+from .rollout import Rollout, collect, gae
+from .vecenv import VecEnv
 
 
 @dataclass
@@ -60,121 +60,20 @@ class PPOConfig:
             raise ValueError(f"PPOConfig.schedule={self.schedule!r}; use 'adaptive' or 'fixed'")
 
 
-Callback = Callable[[dict], None]
-
-
-def gae(rewards: Tensor, values: Tensor, dones: Tensor, last_value: Tensor, gamma: float, lam: float) -> Tensor:
-    """Advantages (T, W) from rewards, values, dones (T, W) and V(s_T) (W,); dones cut the trace."""
-    adv = torch.zeros_like(rewards)
-    running = torch.zeros_like(last_value)
-    next_value = last_value
-    for t in reversed(range(rewards.shape[0])):
-        live = 1.0 - dones[t].float()
-        delta = rewards[t] + gamma * next_value * live - values[t]
-        running = delta + gamma * lam * live * running
-        adv[t] = running
-        next_value = values[t]
-    return adv
-
-
-class Rollout:
-    """(T, W, ...) buffers of one rollout: observations, actions, log-probs, means, values, rewards, dones."""
-
-    def __init__(self, T: int, obs: Obs, groups: list[str], num_actions: int, device):
-        W = next(iter(obs.values())).shape[0]
-        self.obs = {g: torch.zeros((T, *obs[g].shape), dtype=obs[g].dtype, device=device) for g in groups}
-        z = lambda *s: torch.zeros((T, W, *s), device=device)
-        self.actions, self.mean = z(num_actions), z(num_actions)
-        self.logp, self.values, self.rewards = z(), z(), z()
-        self.dones = torch.zeros((T, W), dtype=torch.bool, device=device)
-
-    def flat_obs(self) -> Obs:
-        return {k: v.flatten(0, 1) for k, v in self.obs.items()}
-
-
-class EpisodeStats:
-    """Per-world running returns and on-device sums over finished episodes (no host sync until read)."""
-
-    def __init__(self, W: int, device):
-        self.ret = torch.zeros(W, device=device)
-        self.zero(device)
-
-    def zero(self, device=None):
-        device = device or self.ret.device
-        self.ret_sum, self.count = torch.zeros((), device=device), torch.zeros((), device=device)
-        self.succ_sum, self.succ_count = torch.zeros((), device=device), torch.zeros((), device=device)
-
-    def add(self, reward: Tensor, done: Tensor, info: dict) -> None:
-        self.ret += reward
-        d = done.float()
-        self.ret_sum += (self.ret * d).sum()
-        self.count += d.sum()
-        self.ret = self.ret * (1.0 - d)
-        if "episode_success" in info:
-            self.succ_sum += (info["episode_success"].float() * d).sum()
-            self.succ_count += d.sum()
-
-    def read(self) -> dict:
-        """Mean return and success rate of episodes finished since the last read (NaN if none)."""
-        s = torch.stack([self.ret_sum, self.count, self.succ_sum, self.succ_count]).cpu().tolist()
-        self.zero()
-        nan = float("nan")
-        return {"return": s[0] / s[1] if s[1] else nan, "episodes": int(s[1]),
-                "success_rate": s[2] / s[3] if s[3] else nan}
-
-
-class PPO:
+class PPO(OnPolicyLearner):
     """PPO on an ActorCritic; `learn` alternates rollouts and updates, `state_dict` resumes exactly."""
 
     def __init__(self, ac: ActorCritic, cfg: PPOConfig = PPOConfig(), device: str | torch.device = "cpu"):
         self.cfg = cfg
-        self.device = torch.device(device)
-        self.ac = ac.to(self.device)
-        self.lr = cfg.lr
-        self.optimizer = torch.optim.Adam([p for p in ac.parameters() if p.requires_grad], lr=cfg.lr)
-        self.iteration = 0
-        self.env_steps = 0
-        self.obs: Obs | None = None
-        self.stats: EpisodeStats | None = None
-
-    def _step_env(self, env: VecEnv, obs: Obs, buf: Rollout, t: int) -> Obs:
-        cfg, ac = self.cfg, self.ac
-        with torch.no_grad():
-            if cfg.update_normalizer:
-                ac.update_normalizer(obs)
-            mean, value = ac(obs)
-            actions = mean + ac.std * torch.randn_like(mean)
-            buf.logp[t] = ac.log_prob(mean, actions)
-        for g in buf.obs:
-            buf.obs[g][t] = obs[g]
-        buf.actions[t], buf.mean[t], buf.values[t] = actions, mean, value
-        next_obs, reward, done, info = env.step(actions.clamp(-1.0, 1.0))
-        reward = reward.float()
-        self.stats.add(reward, done, info)
-        timeouts = info.get("time_outs")
-        if timeouts is not None:
-            with torch.no_grad():
-                v_next = ac.evaluate(info["final_obs"]) if "final_obs" in info else value
-            reward = reward + cfg.gamma * v_next * timeouts.float()
-        buf.rewards[t], buf.dones[t] = reward, done
-        return next_obs
+        super().__init__(ac, cfg.lr, device)
 
     def rollout(self, env: VecEnv) -> tuple[Rollout, Tensor]:
-        """Collect num_steps from every world; returns the buffer and advantages (T, W)."""
-        if self.obs is None:
-            self.obs = env.reset()
-        if self.stats is None:
-            self.stats = EpisodeStats(env.num_envs, self.device)
-        buf = Rollout(self.cfg.num_steps, self.obs, self.ac.obs_groups, env.num_actions, self.device)
-        obs = self.obs
-        self.ac.eval()
-        for t in range(self.cfg.num_steps):
-            obs = self._step_env(env, obs, buf, t)
-        self.obs = obs
-        with torch.no_grad():
-            last_value = self.ac.evaluate(obs)
-        adv = gae(buf.rewards, buf.values, buf.dones, last_value, self.cfg.gamma, self.cfg.lam)
-        return buf, adv
+        """Collect num_steps of sampled actions from every world; returns the buffer and advantages (T, W)."""
+        std = self.ac.std.detach()
+        buf, self.obs, last_value = collect(env, self.ac, self.obs, self.cfg.num_steps, self.cfg.gamma, self.stats,
+                                            lambda obs, mean, _: mean + std * torch.randn_like(mean),
+                                            update_normalizer=self.cfg.update_normalizer)
+        return buf, gae(buf.rewards, buf.values, buf.dones, last_value, self.cfg.gamma, self.cfg.lam)
 
     def _set_lr(self, kl: float) -> None:
         c = self.cfg
@@ -189,13 +88,15 @@ class PPO:
         """num_epochs x num_minibatches clipped-surrogate steps; returns mean losses and KL."""
         c, ac = self.cfg, self.ac
         obs = buf.flat_obs()
-        actions, old_logp, old_mean = buf.actions.flatten(0, 1), buf.logp.flatten(0, 1), buf.mean.flatten(0, 1)
+        actions, old_mean = buf.actions.flatten(0, 1), buf.mean.flatten(0, 1)
+        old_std = ac.std.detach().clone()
+        with torch.no_grad():
+            old_logp = ac.log_prob(old_mean, actions)
         old_values = buf.values.flatten(0, 1)
         returns = (adv + buf.values).flatten(0, 1)
         adv = adv.flatten(0, 1)
         if c.normalize_advantage:
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        old_std = ac.std.detach().clone()
         n = adv.shape[0]
         mb = n // c.num_minibatches
         ac.train()
@@ -231,45 +132,3 @@ class PPO:
         out = {f"loss/{k}": m for k, m in zip(list(logs)[:3], means[:3])}
         out["kl"] = means[3]
         return out
-
-    def learn(self, env: VecEnv, iterations: int, callback: Callback | None = None) -> dict:
-        """Run `iterations` rollout+update cycles; callback(stats) after each. Returns the last stats.
-
-        stats: iteration, env_steps, return, episodes, success_rate (NaN without
-        info["episode_success"] or finished episodes), loss/surrogate, loss/value, loss/entropy,
-        lr, kl, action_std, time/rollout, time/update (s), fps.
-        """
-        stats: dict = {}
-        for _ in range(iterations):
-            t0 = time.perf_counter()
-            buf, adv = self.rollout(env)
-            stats = self.stats.read()  # the only host sync of the rollout
-            t1 = time.perf_counter()
-            stats.update(self.update(buf, adv))
-            t2 = time.perf_counter()
-            self.iteration += 1
-            self.env_steps += self.cfg.num_steps * env.num_envs
-            stats.update(iteration=self.iteration, env_steps=self.env_steps, lr=self.lr,
-                         action_std=self.ac.std.mean().item(), **{"time/rollout": t1 - t0, "time/update": t2 - t1},
-                         fps=self.cfg.num_steps * env.num_envs / (t2 - t0))
-            if callback is not None:
-                callback(stats)
-        return stats
-
-    def state_dict(self) -> dict:
-        """Everything needed to resume: policy (incl. normaliser), optimizer, lr, counters, RNG."""
-        sd = {"ac": self.ac.state_dict(), "optimizer": self.optimizer.state_dict(), "lr": self.lr,
-              "iteration": self.iteration, "env_steps": self.env_steps, "rng": torch.get_rng_state()}
-        if self.device.type == "cuda":
-            sd["cuda_rng"] = torch.cuda.get_rng_state(self.device)
-        return sd
-
-    def load_state_dict(self, sd: dict) -> None:
-        """Restore from state_dict(); the next learn() resets the environment."""
-        self.ac.load_state_dict(sd["ac"])
-        self.optimizer.load_state_dict(sd["optimizer"])
-        self.lr, self.iteration, self.env_steps = sd["lr"], sd["iteration"], sd["env_steps"]
-        torch.set_rng_state(sd["rng"].cpu())
-        if "cuda_rng" in sd and self.device.type == "cuda":
-            torch.cuda.set_rng_state(sd["cuda_rng"].cpu(), self.device)
-        self.obs, self.stats = None, None
