@@ -24,23 +24,12 @@ def _table(rows: list[tuple], header: tuple) -> None:
         print("  ".join(str(x).rjust(n) for x, n in zip(r, w)))
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--n-train", type=int, default=3200)
-    ap.add_argument("--n-test-seen", type=int, default=141)
-    ap.add_argument("--n-test-unseen", type=int, default=100)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--rest-poses", action="store_true", help="also run the rest-pose computation")
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--drops", type=int, default=16, help="drops per object for --rest-poses")
-    ap.add_argument("--max-worlds", type=int, default=4096)
-    ap.add_argument("--per-category", action="store_true", help="time each category's generation")
-    args = ap.parse_args()
-
+def _bench_generation(args) -> None:
+    """Build the dataset into a temporary directory (sets args.dataset) and print its timings."""
     from stages.dataset import DatasetParams, build_dataset
     from stages.objects.artifact import read_dataset
 
-    out = Path(tempfile.mkdtemp(prefix="bench_dataset_"))
+    out = args.dataset = Path(tempfile.mkdtemp(prefix="bench_dataset_"))
     params = DatasetParams(seed=args.seed, n_train=args.n_train, n_test_seen=args.n_test_seen,
                            n_test_unseen=args.n_test_unseen)
     t0 = time.perf_counter()
@@ -62,7 +51,28 @@ def main() -> None:
     print(f"\npieces/object: mean {pieces.mean():.1f}, max {pieces.max()}, convex (1 piece) {np.mean(pieces == 1):.0%}; "
           f"visual vertices/object: mean {s['n_visual_vertices'] / s['n_objects']:.0f}")
 
-    if args.per_category:
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n-train", type=int, default=3200)
+    ap.add_argument("--n-test-seen", type=int, default=141)
+    ap.add_argument("--n-test-unseen", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--dataset", type=Path, default=None,
+                    help="read this dataset artifact instead of generating one (e.g. on a GPU machine)")
+    ap.add_argument("--rest-poses", action="store_true", help="also run the rest-pose computation")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--drops", type=int, default=16, help="drops per object for --rest-poses")
+    ap.add_argument("--max-worlds", type=int, default=4096)
+    ap.add_argument("--per-category", action="store_true", help="time each category's generation")
+    args = ap.parse_args()
+
+    from stages.objects.artifact import read_dataset
+
+    if args.dataset is None:
+        _bench_generation(args)
+    ds = read_dataset(args.dataset)
+    if args.per_category :
         from stages.objects.procedural import ObjectSpec, generate
         per = defaultdict(list)
         for o in ds.objects:
@@ -81,16 +91,15 @@ def main() -> None:
         t = time.perf_counter()
         arrays, summ = compute_rest_poses(ds, rp, args.device)
         el = time.perf_counter() - t
-        steps = (rp.settle_s + rp.check_s) / rp.sim.dt
+        steps = round(summ["simulated_s"] / rp.sim.dt)
         print(f"\nrest poses on {args.device}: {summ['n_poses']} poses for {summ['n_objects']} objects "
-              f"({summ['poses_per_object']}), without pose: {len(summ['objects_without_pose'])}, "
-              f"failing verify: {summ['poses_failing_verify']}")
-        _table([("drops (settle + check)", summ["drops"], f"{summ['drop_s']:.1f}",
-                 f"{summ['drops'] * steps / max(summ['drop_s'], 1e-9):.0f}"),
-                ("verify", summ["n_poses"] + summ["poses_failing_verify"], f"{summ['verify_s']:.1f}", ""),
-                ("total", "", f"{el:.1f}", "")],
-               ("step", "worlds", "seconds", "world-steps/s"))
-
+              f"(per object {summ['poses_per_object']}), {summ['drops_kept']} of {summ['drops']} drops kept, "
+              f"without pose: {len(summ['objects_without_pose'])}; {steps} steps of {rp.sim.dt:.4f} s per world")
+        _table([("build worlds (builder, finalize, solver init)", f"{summ['build_s']:.1f}", ""),
+                ("step (settle + check + verify)", f"{summ['step_s']:.1f}",
+                 f"{summ['drops'] * steps / max(summ['step_s'], 1e-9):.0f}"),
+                ("total", f"{el:.1f}", "")],
+               ("step", "seconds", "world-steps/s"))
 
 if __name__ == "__main__":
     main()

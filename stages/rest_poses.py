@@ -1,6 +1,7 @@
 """The `rest_poses` stage: each object of a dataset is dropped onto the table in many random
-orientations (one Newton world per drop, batched), settled, checked still, de-duplicated by its
-up direction, and re-simulated once more from rest; what stays put is stored.
+orientations (one Newton world per drop, batched), settled and checked still; each settled pose
+is restarted from rest and simulated again, and what stays put is de-duplicated by its up
+direction and stored.
 
 Output `rest_poses.npz`: `object_index (P,) int64`, `quat (P, 4) float32` xyzw with the yaw
 removed (the task adds its own yaw), `z (P,) float32` the object-origin height above the table
@@ -37,11 +38,12 @@ class RestPoseParams:
     still_deg: float = 1.0
     """Largest rotation during the check period of a kept drop, degrees."""
     verify_s: float = 1.0
-    """Each de-duplicated pose is placed again from rest and simulated this long (0: skip)."""
+    """Each still drop is restarted from its settled pose (yaw removed, at rest, in the same world)
+    and simulated this long; 0 skips it."""
     verify_mm: float = 5.0
-    """A pose that moves more than this during verification is dropped, millimetres."""
+    """A drop whose restarted pose moves more than this during verification is dropped, millimetres."""
     verify_deg: float = 5.0
-    """A pose that rotates more than this during verification is dropped, degrees."""
+    """A drop whose restarted pose rotates more than this during verification is dropped, degrees."""
     dedupe_deg: float = 10.0
     """Two poses of one object whose up directions (in the object frame) differ less than this,
     and whose heights differ less than 5 mm, are the same pose (up to yaw)."""
@@ -81,17 +83,27 @@ def motion(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return d, np.degrees(2.0 * np.arccos(np.clip(dot, 0.0, 1.0)))
 
 
-def _batched(ds: Dataset, objects: np.ndarray, poses: np.ndarray, durations: list[float], p: RestPoseParams,
-             device: str, progress: Callable, desc: str) -> list[np.ndarray]:
-    """Simulate worlds in batches of p.max_worlds; the poses (K, 7) after each duration in turn."""
-    outs = [np.empty((len(objects), 7)) for _ in durations]
-    starts = range(0, len(objects), p.max_worlds)
-    for s in progress(starts, desc=desc):
-        sl = slice(s, s + p.max_worlds)
-        batch = DropBatch(ds, objects[sl], poses[sl], device, p.sim)
-        for out, t in zip(outs, durations):
-            out[sl] = batch.advance(t)
-    return outs
+def _drop_batch(ds: Dataset, objects: np.ndarray, start: np.ndarray, p: RestPoseParams,
+                device: str, timing: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Drop, settle, check; then restart every world from its settled pose (yaw removed, at the
+    table centre, at rest) and verify. Returns the restart poses (K, 7) and a kept mask (K,);
+    adds seconds spent building and stepping to `timing`."""
+    t0 = time.perf_counter()
+    batch = DropBatch(ds, objects, start, device, p.sim)
+    t1 = time.perf_counter()
+    a = batch.advance(p.settle_s)
+    b = batch.advance(p.check_s)
+    d, ang = motion(a, b)
+    ok = (d < p.still_mm * 1e-3) & (ang < p.still_deg) & _on_table(b)
+    rest = np.concatenate([np.zeros((len(b), 2)), b[:, 2:3], remove_yaw(b[:, 3:])], axis=1)
+    if p.verify_s > 0:
+        batch.restart(rest)
+        c = batch.advance(p.verify_s)
+        d, ang = motion(rest, c)
+        ok &= (d < p.verify_mm * 1e-3) & (ang < p.verify_deg)
+    timing["build_s"] += t1 - t0
+    timing["step_s"] += time.perf_counter() - t1
+    return rest, ok
 
 
 def _on_table(pose: np.ndarray) -> np.ndarray:
@@ -114,12 +126,10 @@ def _dedupe(quat: np.ndarray, z: np.ndarray, max_deg: float) -> tuple[np.ndarray
 
 
 def simulate_rest_poses(ds: Dataset, object_index: np.ndarray, quat: np.ndarray, z: np.ndarray, seconds: float,
-                        device: str, params: RestPoseParams | None = None,
-                        progress: Callable | None = None) -> tuple[np.ndarray, np.ndarray]:
+                        device: str, sim: DropSim | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Place each pose from rest on the table centre, simulate `seconds`; (displacement m, rotation deg)."""
-    p = params or RestPoseParams()
-    start = np.concatenate([np.zeros((len(z), 2)), (TABLE_TOP_Z + z)[:, None], quat], axis=1)
-    (end,) = _batched(ds, object_index, start, [seconds], p, device, progress or (lambda x, desc=None: x), "verify")
+    start = np.concatenate([np.zeros((len(z), 2)), (TABLE_TOP_Z + np.asarray(z))[:, None], quat], axis=1)
+    end = DropBatch(ds, np.asarray(object_index), start, device, sim or DropSim()).advance(seconds)
     return motion(start, end)
 
 
@@ -128,51 +138,44 @@ def compute_rest_poses(ds: Dataset, p: RestPoseParams, device: str, progress: Ca
     progress = progress or (lambda x, desc=None: x)
     t0 = time.perf_counter()
     n = len(ds.objects)
-    found: dict[int, list[tuple[np.ndarray, float]]] = {i: [] for i in range(n)}
-    todo, dropped, still = np.arange(n), 0, 0
+    found: dict[int, list[np.ndarray]] = {i: [] for i in range(n)}
+    todo, dropped, kept = np.arange(n), 0, 0
+    timing = {"build_s": 0.0, "step_s": 0.0}
     for rnd in range(1 + p.retries):
         if not len(todo):
             break
         objs = np.repeat(todo, p.drops_per_object)
-        quats = np.concatenate([random_quats(np.random.default_rng([p.seed, int(i), rnd]), p.drops_per_object) for i in todo])
+        quats = np.concatenate([random_quats(np.random.default_rng([p.seed, int(i), rnd]), p.drops_per_object)
+                                for i in todo])
         start = place(ds, objs, quats, np.full(len(objs), p.clearance))
-        a, b = _batched(ds, objs, start, [p.settle_s, p.check_s], p, device, progress, f"drops (round {rnd})")
-        d, ang = motion(a, b)
-        ok = (d < p.still_mm * 1e-3) & (ang < p.still_deg) & _on_table(b)
-        dropped, still = dropped + len(objs), still + int(ok.sum())
-        for w in np.flatnonzero(ok):
-            found[int(objs[w])].append((b[w, 3:], b[w, 2] - TABLE_TOP_Z))
+        for s in progress(range(0, len(objs), p.max_worlds), desc=f"rest poses: drop batches (round {rnd})"):
+            sl = slice(s, s + p.max_worlds)
+            rest, ok = _drop_batch(ds, objs[sl], start[sl], p, device, timing)
+            for w in np.flatnonzero(ok):
+                found[int(objs[sl][w])].append(rest[w])
+            dropped, kept = dropped + len(rest), kept + int(ok.sum())
         todo = np.array([i for i in range(n) if not found[i]], dtype=np.int64)
     idx, quat, z, count = [], [], [], []
     for i in range(n):
-        if not found[i]:
-            continue
-        q = remove_yaw(np.array([f[0] for f in found[i]]))
-        zz = np.array([f[1] for f in found[i]])
-        keep, c = _dedupe(q, zz, p.dedupe_deg)
-        idx += [i] * len(keep)
-        quat.append(q[keep])
-        z.append(zz[keep])
-        count.append(c)
-    idx = np.array(idx, dtype=np.int64)
-    quat = np.concatenate(quat) if quat else np.zeros((0, 4))
-    z = np.concatenate(z) if z else np.zeros(0)
-    count = np.concatenate(count) if count else np.zeros(0, np.int32)
-    t1 = time.perf_counter()
-    n_unverified = 0
-    if p.verify_s > 0 and len(idx):
-        d, ang = simulate_rest_poses(ds, idx, quat, z, p.verify_s, device, p, progress)
-        ok = (d < p.verify_mm * 1e-3) & (ang < p.verify_deg)
-        n_unverified = int((~ok).sum())
-        idx, quat, z, count = idx[ok], quat[ok], z[ok], count[ok]
-    per = np.bincount(idx, minlength=n)
-    arrays = {"object_index": idx, "quat": quat.astype(np.float32), "z": z.astype(np.float32), "drops": count}
+        if found[i]:
+            r = np.array(found[i])
+            keep, c = _dedupe(r[:, 3:], r[:, 2] - TABLE_TOP_Z, p.dedupe_deg)
+            idx += [i] * len(keep)
+            quat.append(r[keep, 3:])
+            z.append(r[keep, 2] - TABLE_TOP_Z)
+            count.append(c)
+    per = np.bincount(np.array(idx, dtype=np.int64), minlength=n)
+    arrays = {"object_index": np.array(idx, dtype=np.int64),
+              "quat": np.concatenate(quat).astype(np.float32) if quat else np.zeros((0, 4), np.float32),
+              "z": np.concatenate(z).astype(np.float32) if z else np.zeros(0, np.float32),
+              "drops": np.concatenate(count) if count else np.zeros(0, np.int32)}
     summary = {
-        "n_poses": int(len(idx)), "n_objects": n, "drops": dropped, "drops_still": still,
+        "n_poses": int(len(idx)), "n_objects": n, "drops": dropped, "drops_kept": kept,
         "poses_per_object": {"min": int(per.min()), "mean": round(float(per.mean()), 2), "max": int(per.max())},
         "objects_without_pose": [ds.objects[i]["name"] for i in np.flatnonzero(per == 0)],
-        "poses_failing_verify": n_unverified, "device": device,
-        "drop_s": round(t1 - t0, 2), "verify_s": round(time.perf_counter() - t1, 2),
+        "device": device, "seconds": round(time.perf_counter() - t0, 2),
+        "build_s": round(timing["build_s"], 2), "step_s": round(timing["step_s"], 2),
+        "simulated_s": p.settle_s + p.check_s + p.verify_s,
     }
     return arrays, summary
 

@@ -93,10 +93,6 @@ class DropBatch:
         self.order = order
         with wp.ScopedDevice(self.device):
             self.model = scene.finalize(device=self.device)
-            q = self.model.joint_q.numpy().reshape(self.W, 7)
-            q[:] = poses[order]
-            self.model.joint_q.assign(q.reshape(-1))
-            self.model.joint_qd.zero_()
             self.solver = SolverMuJoCo(self.model, solver="newton", integrator="implicitfast", cone="elliptic",
                                        impratio=10.0, iterations=sim.iterations, ls_iterations=30,
                                        nconmax=sim.contacts_per_world, njmax=4 * sim.contacts_per_world,
@@ -105,9 +101,17 @@ class DropBatch:
             self.contacts = self.pipe.contacts()
             self.s0, self.s1 = self.model.state(), self.model.state()
             self.control = self.model.control()
-            newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.s0)
         self._graph = None
         self._chunk = 24   # steps per launch (even: keeps the double buffer graph-stable)
+        self.restart(poses)
+
+    def restart(self, poses: np.ndarray) -> None:
+        """Put every world's object at `poses` (W, 7) (input order) at rest; clears solver warm starts."""
+        with wp.ScopedDevice(self.device):
+            self.model.joint_q.assign(np.ascontiguousarray(poses[self.order], dtype=np.float32).reshape(-1))
+            self.model.joint_qd.zero_()
+            self.solver.reset(self.s0)
+            newton.eval_fk(self.model, self.s0.joint_q, self.s0.joint_qd, self.s0)
 
     def _steps(self) -> None:
         for _ in range(self._chunk):
