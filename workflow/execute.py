@@ -16,7 +16,6 @@ import sys
 import time
 import traceback
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from artifacts.checkpoint import Checkpointer
