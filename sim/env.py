@@ -192,9 +192,10 @@ class GraspEnv:
             raise ValueError(f"task weights must be {len(self.tasks)} finite non-negative values with a positive sum")
         self.task_weights = w
 
-    def reset(self) -> dict[str, torch.Tensor]:
-        """Reset every world (new tasks drawn by the weights) and return the first observations."""
-        self._reset_worlds(self._all, new_task=self._all, any_new=True)
+    def reset(self, task_ids: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Reset every world and return the first observations. Tasks are drawn by the weights, or given
+        per world by `task_ids` (W,) (evaluation of chosen tasks)."""
+        self._reset_worlds(self._all, new_task=self._all, any_new=True, task_ids=task_ids)
         self._clock = np.zeros(self.num_worlds, np.int64)
         if self.cfg.stagger_first_episode:
             self._clock = np.random.default_rng(self.cfg.seed).integers(0, self.cfg.episode_length, self.num_worlds)
@@ -211,12 +212,11 @@ class GraspEnv:
         self._clock += 1
         any_timeout = bool((self._clock >= self.cfg.episode_length).any())
         self._clock[self._clock >= self.cfg.episode_length] = 0
-        state = self._state()
-        terms = reward_terms(self.cfg.reward, state["obj_pos"], state["palm_pos"], state["tip_pos"], self.goal,
-                             self.task_z[self.task_id], 0.0, a[:, 2])
+        terms = self.compute_reward_terms(a)
+        obj_pos = self.body_q[:, self.scene.object_body, :3] - self.table_centre
         reward = total_reward(self.cfg.reward, terms)
         finite = torch.isfinite(self.joint_q).all(1) & torch.isfinite(self.joint_qd).all(1) & torch.isfinite(reward)
-        reached = (state["obj_pos"] - self.goal).norm(dim=-1) <= self.cfg.reward.success_radius
+        reached = (obj_pos - self.goal).norm(dim=-1) <= self.cfg.reward.success_radius
         self.success |= reached & finite
         timeout = self.progress >= self.cfg.episode_length
         done = timeout | ~finite
@@ -297,13 +297,31 @@ class GraspEnv:
             obs["point_cloud"], obs["point_label"] = self._cloud.compute()
         return obs
 
-    def _reset_worlds(self, mask: torch.Tensor, new_task: torch.Tensor, any_new: bool):
+    def reset_worlds(self, worlds: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Reset only the worlds in the bool mask `worlds` (W,) to the start of their current task (the
+        others are untouched, bit for bit); returns observations of all worlds."""
+        mask = torch.as_tensor(worlds, dtype=torch.bool, device=self.device)
+        self._reset_worlds(mask, new_task=torch.zeros_like(mask), any_new=False)
+        self.progress.masked_fill_(mask, 0)
+        self._clock[mask.cpu().numpy()] = 0
+        return self._observe()
+
+    def compute_reward_terms(self, actions: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Unscaled reward terms (W,) of the current state (see sim.reward); actions (W, 24) give a_z."""
+        st = self._state()
+        return reward_terms(self.cfg.reward, st["obj_pos"], st["palm_pos"], st["tip_pos"], self.goal,
+                            self.task_z[self.task_id], 0.0, actions[:, 2])
+
+    def _reset_worlds(self, mask: torch.Tensor, new_task: torch.Tensor, any_new: bool,
+                      task_ids: torch.Tensor | None = None):
         """Reset the worlds in `mask` (W,) bool to their task's start; those also in `new_task` first draw a
         task by the weights and swap their object (body variants). `any_new` is the host's knowledge (from
         the episode clock) that some world times out; without it the object swap is skipped. No host sync."""
         W = self.num_worlds
         if any_new:
             drawn = torch.multinomial(self.task_weights, W, replacement=True, generator=self.generator)
+            if task_ids is not None:
+                drawn = torch.as_tensor(task_ids, dtype=torch.long, device=self.device).reshape(W)
             self.task_id.copy_(torch.where(new_task & mask, drawn, self.task_id))
             obj = self.task_object[self.task_id]
             self._variants_t.copy_(torch.where(new_task & mask, obj, torch.full_like(obj, -1)).int())

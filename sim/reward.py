@@ -67,7 +67,7 @@ TERMS = ("reach_palm", "reach_fingers", "lift", "move", "bonus")
 def reward_terms(cfg: RewardConfig, obj_pos: torch.Tensor, palm_pos: torch.Tensor, tip_pos: torch.Tensor,
                  goal: torch.Tensor, rest_top_z: torch.Tensor, table_top_z: float, a_z: torch.Tensor) -> dict[str, torch.Tensor]:
     """Unscaled terms, each (W,). Positions in one frame [m]: obj_pos (W, 3), palm_pos (W, 3),
-    tip_pos (W, 5, 3), goal (3,); rest_top_z (W,) the object's rest height (world z); a_z (W,) in (-1, 1)."""
+    tip_pos (W, 5, 3), goal (3,); rest_top_z (W,) the object's rest height and table_top_z the table top, both z in that frame; a_z (W,) in (-1, 1)."""
     d_palm = (obj_pos - palm_pos).norm(dim=-1)
     d_fing = (obj_pos[:, None] - tip_pos).norm(dim=-1).sum(-1)
     d_goal = (goal - obj_pos).norm(dim=-1)

@@ -1,0 +1,125 @@
+"""GraspEnv physics and bookkeeping on CPU: drops, per-world resets, reward terms, mesh checks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from sim import EnvConfig, GraspEnv, ObjectSet, TaskTable
+from sim.constants import GOAL_HEIGHT, TABLE_TOP_Z
+from sim.meshes import MeshError, validate_mesh
+
+
+def _objects() -> ObjectSet:
+    return ObjectSet.from_meshes({
+        "box": trimesh.creation.box((0.05, 0.04, 0.03)),
+        "sphere": trimesh.creation.icosphere(2, 0.03),
+        "cylinder": trimesh.creation.cylinder(0.025, 0.08, sections=24),
+    })
+
+
+def _env(objects: ObjectSet, tasks: TaskTable, worlds: int = 3, **kw) -> GraspEnv:
+    return GraspEnv(EnvConfig(num_worlds=worlds, device="cpu", **kw), objects, tasks)
+
+
+def test_objects_dropped_on_the_table_come_to_rest_in_every_world():
+    objs = _objects()
+    up = TaskTable.upright(objs, yaw=np.array([0.3, 1.0, -2.0]))
+    dropped = TaskTable(up.object_index, up.rest_quat, up.rest_z + 0.05, up.yaw)   # 5 cm above rest
+    env = _env(objs, dropped)
+    env.reset(task_ids=torch.arange(3))
+    for _ in range(45):
+        env.step(torch.full((3, 24), -1.0))
+    z = env.body_q[:, -1, 2].numpy() - TABLE_TOP_Z
+    np.testing.assert_allclose(z, up.rest_z, atol=3e-3)           # on the table, not through it
+    assert np.abs(env.body_qd[:, -1].numpy()).max() < 0.05          # at rest
+    np.testing.assert_allclose(env.body_q[:, -1, :2].numpy(), 0.0, atol=5e-3)
+
+
+def test_resetting_one_world_leaves_the_others_bit_identical():
+    objs = _objects()
+    tasks = TaskTable.upright(objs)
+    gen = torch.Generator().manual_seed(1)
+    actions = [torch.rand(3, 24, generator=gen) * 2 - 1 for _ in range(12)]
+    runs = []
+    for reset in (False, True):
+        env = _env(objs, tasks)
+        env.reset(task_ids=torch.tensor([0, 1, 2]))
+        for k, a in enumerate(actions):
+            if reset and k == 6:
+                env.reset_worlds(torch.tensor([False, True, False]))
+            env.step(a)
+        runs.append((env.joint_q.clone(), env.body_q.clone(), env.joint_qd.clone()))
+    for a, b in zip(*runs):
+        assert torch.equal(a[[0, 2]], b[[0, 2]])
+        assert not torch.equal(a[1], b[1])
+
+
+def test_reward_terms_equal_a_hand_computation():
+    from scipy.spatial.transform import Rotation
+
+    import newton
+    from sim.hand import FINGERTIP_LINKS, PALM_POINT, TIP_OFFSET
+
+    objs = _objects()
+    env = _env(objs, TaskTable.upright(objs), worlds=2)
+    env.reset(task_ids=torch.tensor([0, 0]))
+    # world 0: the object held near the goal with the hand around it; world 1: object on the table.
+    q = env.joint_q.clone()
+    q[0, 2] = GOAL_HEIGHT - 0.02 - 0.2 + 0.02      # root z: palm point ~2 cm from the object
+    q[0, -7:-4] = torch.tensor([0.01, -0.02, TABLE_TOP_Z + GOAL_HEIGHT - 0.03])
+    q[0, -4:] = torch.tensor([0.0, 0.0, math.sin(0.2), math.cos(0.2)])
+    env.joint_q.copy_(q)
+    newton.eval_fk(env.model, env.states[0].joint_q, env.states[0].joint_qd, env.states[0])
+    a = torch.zeros(2, 24)
+    a[:, 2] = torch.tensor([0.5, -0.25])
+    terms = env.compute_reward_terms(a)
+
+    bq = env.body_q.numpy().astype(np.float64)
+    names = env.scene.body_names
+    goal = np.array([0.0, 0.0, TABLE_TOP_Z + GOAL_HEIGHT])
+    for w in range(2):
+        rot = lambda b: Rotation.from_quat(bq[w, names.index(b), 3:])
+        palm = bq[w, 0, :3] + rot("palm").apply(PALM_POINT)
+        tips = [bq[w, names.index(n), :3] + rot(n).apply(env.scene.hand.tip_offsets[i]) for i, n in enumerate(FINGERTIP_LINKS)]
+        assert np.allclose(np.linalg.norm(env.scene.hand.tip_offsets, axis=1), TIP_OFFSET)
+        obj = bq[w, -1, :3]
+        d_palm = np.linalg.norm(obj - palm)
+        d_fing = sum(np.linalg.norm(obj - t) for t in tips)
+        d_goal = np.linalg.norm(goal - obj)
+        gate = float(d_fing <= 0.6 and d_palm <= 0.12)
+        z = obj[2] - TABLE_TOP_Z
+        lift = 0.2 if z >= 0.2 else (0.1 + 0.1 * a[w, 2].item() if z >= objs_rest_z(objs, 0) + 0.03 else 0.0)
+        expect = {"reach_palm": -min(d_palm, 0.5), "reach_fingers": -min(d_fing, 3.0), "lift": gate * lift,
+                  "move": gate * (0.9 - 2 * d_goal), "bonus": gate * (d_goal <= 0.05) / (1 + 10 * d_goal)}
+        for k, v in expect.items():
+            assert terms[k][w].item() == pytest.approx(v, abs=1e-5), (w, k)
+        assert gate == (1.0 if w == 0 else 0.0)
+    assert terms["bonus"][0] > 0 and terms["lift"][0] == pytest.approx(0.2)
+
+
+def objs_rest_z(objs: ObjectSet, i: int) -> float:
+    return float(TaskTable.upright(objs).rest_z[i])
+
+
+@pytest.mark.parametrize("vertices, faces, why", [
+    (np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]]) * 0.05, np.array([[0, 1, 2], [1, 3, 2], [0, 2, 1], [1, 2, 3]]), "degenerate"),
+    (trimesh.creation.box((0.05, 0.05, 0.05)).vertices * np.array([1, np.nan, 1]), trimesh.creation.box().faces, "NaN"),
+    (trimesh.creation.box((50.0, 50.0, 50.0)).vertices, trimesh.creation.box().faces, "exceeds"),
+    (trimesh.creation.box((0.05, 0.05, 0.05)).vertices, trimesh.creation.box().faces + 100, "face indices"),
+])
+def test_bad_meshes_are_refused_with_their_name(vertices, faces, why):
+    with pytest.raises(MeshError, match=f"'mug_17'.*{why}"):
+        validate_mesh("mug_17", vertices, faces)
+    with pytest.raises(MeshError, match="mug_17"):
+        ObjectSet.from_meshes({"mug_17": (vertices, faces)})
+
+
+def test_a_good_mesh_passes():
+    box = trimesh.creation.box((0.05, 0.05, 0.05))
+    v, f = validate_mesh("box", box.vertices, box.faces)
+    assert v.dtype == np.float32 and f.shape == (12, 3)
