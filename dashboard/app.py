@@ -31,13 +31,18 @@ CAMERA_TARGET = (0.0, 0.0, 0.75)
 class Dashboard:
     """Build the GUI and poll the store in a background thread (`start` / `stop`)."""
 
-    def __init__(self, store: Path, host: str = "127.0.0.1", port: int = 8080, poll_s: float = 1.0):
+    def __init__(self, store: Path, host: str = "127.0.0.1", port: int = 8080, poll_s: float = 1.0,
+                 environment_map: bool = True):
+        """`environment_map=False` lights the scene without viser's HDRI, whose set-up takes ~20 s
+        under software WebGL (headless tests)."""
         self.view = StoreView(store)
         self.poll_s = poll_s
         self.lock = threading.RLock()
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
         self.server.scene.set_up_direction("+z")
+        if not environment_map:
+            self.server.scene.configure_environment_map(None)
         self.server.initial_camera.position = CAMERA_EYE
         self.server.initial_camera.look_at = CAMERA_TARGET
         with self.lock:

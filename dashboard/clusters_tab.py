@@ -1,10 +1,10 @@
 """Clusters tab: one task point cloud per GeoClustering cluster, cluster sizes and success.
 
-Reads a clustering artifact (a stage whose name contains "cluster" or "kmeans") holding
-`clusters.npz` with `labels (N,) int` (the cluster of every task of its `tasks` input), and the
-`task_samples` artifact it was made from (`tasks.npz`: `cloud (N, 1024, 3)`, `label (N, 1024)`).
-Per-cluster success is the `success_rate` in the summaries of nodes partitioned by cluster that
-take the clustering artifact as an input.
+Reads a clustering artifact (a stage whose name contains "cluster") holding `clusters.npz` with
+`assignment (N,) int` (the cluster of every task of its `samples` input), and the task-samples
+artifact it was made from (`tasks.npz`: `cloud (N, 1024, 3)` in the table frame, `label (N, 1024)`).
+Per-cluster success is the `train_success` in the summaries of the nodes partitioned by cluster
+that take the clustering as an input (the specialists; the newest per cluster).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from dashboard.store_view import StoreView
 from sim.constants import TABLE_TOP_Z
 
 ROOT = "/clusters"
-CLUSTER_STAGES = ("cluster", "kmeans")
+CLUSTER_STAGES = ("cluster",)
 SPACING = 0.35
 """Metres between the sample clouds laid out on a grid."""
 PALETTE = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40],
@@ -89,10 +89,10 @@ class ClustersTab:
     def _read(self, key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         manifest = self.view.manifest(key) or {}
         with np.load(self.view.object_dir(key) / "clusters.npz", allow_pickle=False) as z:
-            labels = np.asarray(z["labels"]).astype(np.int64)
-        tasks_key = manifest.get("inputs", {}).get("tasks")
+            labels = np.asarray(z["assignment"]).astype(np.int64)
+        tasks_key = manifest.get("inputs", {}).get("samples")
         if not isinstance(tasks_key, str):
-            raise ValueError("the clustering manifest has no 'tasks' input")
+            raise ValueError("the clustering manifest has no 'samples' input")
         with np.load(self.view.object_dir(tasks_key) / "tasks.npz", allow_pickle=False) as z:
             clouds, point_labels = z["cloud"], z["label"]
         if len(clouds) != len(labels):
@@ -100,13 +100,13 @@ class ClustersTab:
         return labels, clouds, point_labels
 
     def _success(self, key: str) -> dict[str, float]:
-        """partition -> success_rate from nodes that take this clustering as an input."""
+        """partition -> train success of the newest node per partition taking this clustering."""
         out: dict[str, float] = {}
         for m in self.view.manifests():
             inputs = m.get("inputs", {})
             if m.get("partition") is None or key not in inputs.values():
                 continue
-            value = (self.view.summary(m["key"]) or {}).get("success_rate")
+            value = (self.view.summary(m["key"]) or {}).get("train_success")
             if isinstance(value, (int, float)):
                 out.setdefault(str(m["partition"]), float(value))
         return out

@@ -3,7 +3,8 @@
 Each node of a run with a metrics MCAP gives one series per topic (`/metrics/<stage>/<partition>`).
 Nodes run one after another in label groups ("segments": `gigsl0.specialist` is one segment
 for all its partitions, `gigsl0.distill` the next), so the x axis places each segment after the
-previous one; the GiGSL iteration boundaries are marked where the `gigsl<i>` prefix changes.
+previous one; GiGSL iteration and curriculum level boundaries are marked where the label's
+`<prefix>gigsl<i>.` or `curriculum.level<i>` changes.
 Live stages are read from `scratch/<key>/metrics.mcap`, re-read whenever the file grows.
 """
 
@@ -26,7 +27,10 @@ GENERALIST_STAGES = ("distill", "generalist")
 """A stage whose name contains one of these trains the generalist; its curves are highlighted."""
 PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
            "#7f7f7f", "#bcbd22", "#17becf")
-_ROUND = re.compile(r"gigsl(\d+)")
+MARKERS = {"GiGSL iteration": "#888888", "curriculum level": "#bb8844"}
+"""Vertical marker series: where a segment of a new GiGSL iteration or curriculum level starts."""
+MARKERS_RE = {"GiGSL iteration": re.compile(r"([A-Za-z_]*gigsl\d+)\."),
+              "curriculum level": re.compile(r"curriculum\.level(\d+)")}
 _PARTITION = re.compile(r"\[[^\]]*\]$")
 
 
@@ -58,7 +62,8 @@ class PlotData:
 
     x: np.ndarray
     columns: list[tuple[np.ndarray, dict]]
-    boundaries: list[float]
+    boundaries: dict[str, list[float]]
+    """Marker kind -> x positions."""
 
     @property
     def labels(self) -> list[str]:
@@ -144,30 +149,34 @@ class CurveModel:
                 pairs.append((x[keep], level[keep]))
                 opts.append({"label": f"{s.name} level", "stroke": colour, "width": 1,
                              "dash": [4, 4], "scale": "level", "spanGaps": True})
-        if boundaries and pairs:
-            lo = min(np.nanmin(p[1]) for p, o in zip(pairs, opts) if o.get("scale") != "level")
-            hi = max(np.nanmax(p[1]) for p, o in zip(pairs, opts) if o.get("scale") != "level")
-            bx = np.repeat(np.array(boundaries, dtype=np.float64), 3)
-            by = np.tile([lo, hi, np.nan], len(boundaries))
-            pairs.append((bx, by))
-            opts.append({"label": "GiGSL iteration", "stroke": "#999999", "width": 1,
-                         "dash": [2, 6], "spanGaps": False})
+        lines = [(p, o) for p, o in zip(pairs, opts) if o.get("scale") != "level"]
+        if lines:
+            lo = min(np.nanmin(p[1]) for p, _ in lines)
+            hi = max(np.nanmax(p[1]) for p, _ in lines)
+            for kind, xs in boundaries.items():
+                pairs.append((np.repeat(np.array(xs, dtype=np.float64), 3),
+                              np.tile([lo, hi, np.nan], len(xs))))
+                opts.append({"label": kind, "stroke": MARKERS[kind], "width": 1, "dash": [2, 6],
+                             "spanGaps": False})
         x, cols = align(pairs)
         return PlotData(x=x, columns=list(zip(cols, opts)), boundaries=boundaries)
 
-    def _offsets(self, x_name: str) -> tuple[dict[str, float], list[float]]:
-        """Per segment the x offset that lays segments end to end; x where GiGSL rounds begin."""
+    def _offsets(self, x_name: str) -> tuple[dict[str, float], dict[str, list[float]]]:
+        """Per segment the x offset that lays segments end to end, and per marker kind the x
+        where a new GiGSL iteration or curriculum level begins."""
         offsets: dict[str, float] = {}
-        boundaries: list[float] = []
-        end, last_round = 0.0, None
+        boundaries: dict[str, list[float]] = {}
+        end = 0.0
+        last: dict[str, str | None] = {kind: None for kind in MARKERS}
         for s in self.series:
             if s.segment in offsets:
                 continue
-            match = _ROUND.search(s.segment)
-            rnd = match.group(1) if match else None
-            if rnd != last_round and offsets and rnd is not None:
-                boundaries.append(end)
-            last_round = rnd
+            for kind, pattern in MARKERS_RE.items():
+                match = pattern.search(s.segment)
+                if match and last[kind] is not None and match.group(1) != last[kind]:
+                    boundaries.setdefault(kind, []).append(end)
+                if match:
+                    last[kind] = match.group(1)
             offsets[s.segment] = end
             widths = [np.nanmax(t.column(x_name)) for t in self.series
                       if t.segment == s.segment and np.isfinite(t.column(x_name)).any()]

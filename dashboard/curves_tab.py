@@ -73,7 +73,7 @@ class CurvesTab:
                    if self.show_raw.value or not o["label"].endswith("(raw)")]
         if not columns:
             columns = [(np.full(1, np.nan), {"label": "no data"})]
-            data = PlotData(np.zeros(1), columns, [])
+            data = PlotData(np.zeros(1), columns, {})
         series = ({"label": self.x_axis.value},) + tuple(o for _, o in columns)
         values = (data.x,) + tuple(y for y, _ in columns)
         handle = self.plots[slot]

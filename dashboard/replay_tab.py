@@ -60,7 +60,7 @@ class ReplayTab:
         self.frame = gui.add_slider("Frame", min=0, max=1, step=1, initial_value=0)
         self.show = gui.add_button("Show in 3D")
         self.info = gui.add_markdown("No recorded episodes in the store.")
-        self.show.on_click(lambda _: self.load())
+        self.show.on_click(lambda _: self._show())
         self.artifact.on_update(lambda _: self._list_episodes())
         self.name.on_update(lambda _: self.load())
         self.frame.on_update(lambda _: self.show_frame(int(self.frame.value)))
@@ -81,6 +81,13 @@ class ReplayTab:
         key = self._artifacts.get(self.artifact.value)
         names = list_episodes(self.view.object_dir(key)) if key else []
         set_options(self.name, names, self.load)
+
+    def _show(self) -> None:
+        """Bring the replay into the 3D view (loading the episode if none is loaded)."""
+        if self.episode is None:
+            self.load()
+        else:
+            self.on_show(ROOT)
 
     def load(self) -> None:
         """Read the selected episode and build its scene (bodies, goal, cloud)."""

@@ -36,12 +36,16 @@ class RunsTab:
         return next((r for r in self.runs if r.run_id == self.run_select.value), None)
 
     def refresh(self) -> None:
-        """Re-read the run records; keep the selection (default: the newest run)."""
+        """Re-read the run records. The selection follows the newest run while it is on the
+        newest; a run picked by hand stays selected."""
         runs = self.view.runs()
         if _fingerprint(runs) == _fingerprint(self.runs):
             return
+        follow = not self.runs or self.run_select.value == self.runs[0].run_id
         self.runs = runs
         set_options(self.run_select, [r.run_id for r in runs], self._show_run)
+        if follow and runs and self.run_select.value != runs[0].run_id:
+            self.run_select.value = runs[0].run_id
 
     def _show_run(self) -> None:
         run = self.selected

@@ -54,7 +54,8 @@ class StoreBuilder:
         `Episode` (written with `write_episode` under that name).
         """
         key = key_of(name)
-        label = label or (stage if partition is None else f"{stage}[{partition}]")
+        label = label or stage
+        node_name = label if partition is None else f"{label}[{partition}]"
         if publish:
             staging = self.store.new_staging()
             (staging / "summary.json").write_text(json.dumps(summary or {}))
@@ -78,8 +79,8 @@ class StoreBuilder:
                         "finished": now_iso(), "duration_s": 1.5, "host": "test"}
             with self.store.lock(key):
                 self.store.publish(key, staging, manifest)
-        self.record.set_node(label, stage=stage, partition=partition, key=key, state=state,
-                             reason=reason, duration_s=1.5)
+        self.record.set_node(node_name, label=label, stage=stage, partition=partition, key=key,
+                             state=state, reason=reason, duration_s=1.5)
         return key
 
 
@@ -128,17 +129,22 @@ def build_demo_store(root: Path) -> tuple[str, dict[str, str]]:
 
     keys["tasks"] = b.artifact("tasks", "task_samples", state="hit", files={"tasks.npz": tasks})
     keys["clusters"] = b.artifact(
-        "clusters", "kmeans", inputs={"tasks": keys["tasks"]}, state="hit",
-        files={"clusters.npz": lambda p: np.savez(p, labels=np.arange(n_tasks) % 2)})
+        "clusters", "clustering", label="clusters", inputs={"samples": keys["tasks"]}, state="hit",
+        files={"clusters.npz": lambda p: np.savez(p, assignment=np.arange(n_tasks) % 2,
+                                                  centres=np.zeros((2, 8)))})
+    for level in range(2):
+        keys[f"level{level}"] = b.artifact(
+            f"level{level}", "grasp_level", label=f"curriculum.level{level}",
+            inputs={"samples": keys["tasks"]}, metrics=curve(25, seed=10 + level))
     for i in range(2):
         keys[f"spec{i}"] = b.artifact(
-            f"spec{i}", "specialist", label=f"gigsl0.specialist[{i}]", partition=str(i),
-            inputs={"clusters": keys["clusters"]}, summary={"success_rate": 0.6 + 0.1 * i},
+            f"spec{i}", "specialist", label="state_gigsl1.specialist", partition=str(i),
+            inputs={"clusters": keys["clusters"]}, summary={"train_success": 0.6 + 0.1 * i},
             metrics=curve(60, seed=i, level_every=20))
-    keys["distill"] = b.artifact("distill", "distill", label="gigsl0.distill",
+    keys["distill"] = b.artifact("distill", "distill", label="state_gigsl1.distill",
                                  inputs={"teachers": [keys["spec0"], keys["spec1"]]},
                                  metrics=curve(40, seed=5))
-    keys["spec1_0"] = b.artifact("spec1_0", "specialist", label="gigsl1.specialist[0]",
+    keys["spec2_0"] = b.artifact("spec2_0", "specialist", label="state_gigsl2.specialist",
                                  partition="0", inputs={"clusters": keys["clusters"]},
                                  metrics=curve(30, seed=7))
     keys["eval"] = b.artifact("eval", "evaluate", inputs={"policy": keys["distill"]},
@@ -146,7 +152,7 @@ def build_demo_store(root: Path) -> tuple[str, dict[str, str]]:
     keys["report"] = b.artifact(
         "report", "report", inputs={"eval": keys["eval"]},
         files={"results.md": b"| split | success |\n|---|---|\n| train | 0.70 |\n| test_unseen | 0.55 |\n"})
-    keys["stale"] = b.artifact("gigsl1.distill", "distill", label="gigsl1.distill", state="pending",
+    keys["stale"] = b.artifact("gigsl2.distill", "distill", label="state_gigsl2.distill", state="pending",
                                publish=False, reason="params: distill.lr 0.001 -> 0.0003")
     b.record.finish("complete")
     return b.record.run_id, keys

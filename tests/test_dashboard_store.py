@@ -11,31 +11,31 @@ from dashboard_testing import StoreBuilder, build_demo_store, curve, key_of
 def test_node_states_and_order(tmp_path):
     run_id, keys = build_demo_store(tmp_path)
     b = StoreBuilder(tmp_path)  # a second run: one failed node, one still running
-    b.artifact("boom", "specialist", label="gigsl2.specialist[0]", partition="0", publish=False,
+    b.artifact("boom", "specialist", label="state_gigsl3.specialist", partition="0", publish=False,
                state="failed")
-    b.record.set_node("gigsl2.specialist[0]", error="RuntimeError: NaN in actions")
+    b.record.set_node("state_gigsl3.specialist[0]", error="RuntimeError: NaN in actions")
     live_key = key_of("live")
-    b.artifact("live", "specialist", label="gigsl2.specialist[1]", partition="1", publish=False,
+    b.artifact("live", "specialist", label="state_gigsl3.specialist", partition="1", publish=False,
                state="running", reason="new: no earlier run recorded this node")
     view = StoreView(tmp_path)
     with b.store.lock(live_key):
         runs = view.runs()
         assert [r.run_id for r in runs] == [b.record.run_id, run_id]  # newest first
         states = {n.label: (n.state, n.why) for n in runs[0].nodes}
-        assert states["gigsl2.specialist[1]"][0] == "running"
-        assert states["gigsl2.specialist[0]"] == ("failed", "RuntimeError: NaN in actions")
+        assert states["state_gigsl3.specialist[1]"][0] == "running"
+        assert states["state_gigsl3.specialist[0]"] == ("failed", "RuntimeError: NaN in actions")
         assert runs[0].status == "running"
-    assert {n.label: n.state for n in view.runs()[0].nodes}["gigsl2.specialist[1]"] == "failed"
+    assert {n.label: n.state for n in view.runs()[0].nodes}["state_gigsl3.specialist[1]"] == "failed"
 
     first = runs[1]
     assert first.status == "complete"
     labels = [n.label for n in first.nodes]
-    assert labels.index("task_samples") < labels.index("gigsl0.specialist[0]") < labels.index("gigsl0.distill")
+    assert labels.index("task_samples") < labels.index("state_gigsl1.specialist[0]") < labels.index("state_gigsl1.distill")
     by_label = {n.label: n for n in first.nodes}
     assert by_label["task_samples"].state == "cached" and by_label["task_samples"].why == "cache hit"
-    assert by_label["gigsl1.distill"].state == "stale"
-    assert "distill.lr" in by_label["gigsl1.distill"].why
-    assert by_label["gigsl0.distill"].key == keys["distill"]
+    assert by_label["state_gigsl2.distill"].state == "stale"
+    assert "distill.lr" in by_label["state_gigsl2.distill"].why
+    assert by_label["state_gigsl1.distill"].key == keys["distill"]
 
 
 def test_curves_lay_segments_end_to_end_and_mark_gigsl_rounds(tmp_path):
@@ -45,22 +45,26 @@ def test_curves_lay_segments_end_to_end_and_mark_gigsl_rounds(tmp_path):
     model.set_nodes(view.runs()[0].nodes)
     assert model.refresh() and not model.refresh()  # unchanged files are not re-read
     data = model.plot("success_rate", "iteration", smoothing=0.6)
-    assert "gigsl0.specialist[0]" in data.labels and "gigsl0.specialist[1] (raw)" in data.labels
-    distill = next(o for _, o in data.columns if o["label"] == "gigsl0.distill")
+    assert {"state_gigsl1.specialist[0]", "state_gigsl1.specialist[1] (raw)",
+            "curriculum.level0", "state_gigsl2.specialist[0]"} <= set(data.labels)
+    distill = next(o for _, o in data.columns if o["label"] == "state_gigsl1.distill")
     assert distill["width"] > 2  # the generalist is highlighted
-    assert "gigsl0.specialist[0] level" in data.labels
-    # specialists take iterations 0..59, distill follows them, then the gigsl1 round begins
-    assert data.boundaries == [100.0]
-    x_distill = data.x[np.isfinite(data.columns[data.labels.index("gigsl0.distill")][0])]
-    assert x_distill.min() == 60.0 and x_distill.max() == 99.0
-    assert "GiGSL iteration" in data.labels
+    assert "state_gigsl1.specialist[0] level" in data.labels
+    # levels 0 and 1 take 25 iterations each, the specialists 60 side by side, then the distill
+    assert data.boundaries == {"curriculum level": [25.0], "GiGSL iteration": [150.0]}
+    x_distill = data.x[np.isfinite(data.columns[data.labels.index("state_gigsl1.distill")][0])]
+    assert x_distill.min() == 110.0 and x_distill.max() == 149.0
+    assert {"GiGSL iteration", "curriculum level"} <= set(data.labels)
     assert "loss/policy" in model.fields()
+    env = model.plot("return", "env steps", smoothing=0.0)
+    x_level1 = env.x[np.isfinite(env.columns[env.labels.index("curriculum.level1")][0])]
+    assert x_level1.min() == 25 * 256 + 1 + 256  # after level 0's 25 * 256 env steps
 
 
 def test_live_metrics_grow_while_the_stage_runs(tmp_path):
     b = StoreBuilder(tmp_path)
     key = key_of("live")
-    b.artifact("live", "specialist", label="gigsl0.specialist[0]", partition="0", publish=False,
+    b.artifact("live", "specialist", label="state_gigsl1.specialist", partition="0", publish=False,
                state="running")
     view = StoreView(tmp_path)
     model = CurveModel(view)
