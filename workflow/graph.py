@@ -97,13 +97,12 @@ class Graph:
         self.record = record
         self.out = out or (lambda s: print(s, flush=True))
         self.nodes: list[Node] = []
-        self._labels: dict[str, Node] = {}
+        self._by_name: dict[str, Node] = {}
         self._sources: dict[str, dict[str, str]] = {}
         self._stages: dict[str, Stage] = {}
         self._done_keys: set[str] = set()
         own = record.run_id if record else None
         self._history = [r for r in load_runs(store.runs_dir) if r.get("run_id") != own]
-        self.stopped_at: Node | None = None
 
     # ---- declaring
     def node(self, stage: Stage, params: Any = None, *, label: str | None = None,
@@ -119,14 +118,14 @@ class Graph:
         partition = None if partition is None else str(partition)
         label = label or stage.name
         name = label if partition is None else f"{label}[{partition}]"
-        if name in self._labels:
+        if name in self._by_name:
             raise ValueError(f"node {name!r} is declared twice; a label (with its partition) must be unique")
         inputs = dict(inputs or {})
         input_keys: dict[str, str | list[str]] = {}
         for iname, v in inputs.items():
             nodes = v if isinstance(v, list) else [v]
             for n in nodes:
-                if not isinstance(n, Node) or self._labels.get(n.name) is not n:
+                if not isinstance(n, Node) or self._by_name.get(n.name) is not n:
                     raise TypeError(f"node {name}: input {iname!r} must be a Node of this graph, got {n!r}")
             input_keys[iname] = [n.key for n in v] if isinstance(v, list) else v.key
         files: dict[str, str] = {}
@@ -139,7 +138,7 @@ class Graph:
         node.from_root = _matches(node, self.from_) or any(p.from_root for p in node.parents())
         node.forced = node.from_root or _matches(node, self.force)
         self.nodes.append(node)
-        self._labels[name] = node
+        self._by_name[name] = node
         self._record(node, state="pending", label=label, stage=stage.name, partition=partition, key=node.key,
                      components=comps, source_files=files)
         return node
