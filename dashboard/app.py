@@ -48,15 +48,15 @@ class Dashboard:
         with self.lock:
             tabs = self.server.gui.add_tab_group()
             with tabs.add_tab(TABS[0]):
-                self.runs = RunsTab(self.server, self.view, self._on_run)
+                self.runs = RunsTab(self.server, self.view, self.lock, self._on_run)
             with tabs.add_tab(TABS[1]) as tab:
-                self.curves = CurvesTab(self.server, self.view, tab)
+                self.curves = CurvesTab(self.server, self.view, self.lock, tab)
             with tabs.add_tab(TABS[2]):
-                self.clusters = ClustersTab(self.server, self.view, self._show_only)
+                self.clusters = ClustersTab(self.server, self.view, self.lock, self._show_only)
             with tabs.add_tab(TABS[3]):
-                self.replay = ReplayTab(self.server, self.view, self._show_only)
+                self.replay = ReplayTab(self.server, self.view, self.lock, self._show_only)
             with tabs.add_tab(TABS[4]):
-                self.results = ResultsTab(self.server, self.view)
+                self.results = ResultsTab(self.server, self.view, self.lock)
             self.refresh()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="dashboard-poll", daemon=True)

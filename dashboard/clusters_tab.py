@@ -9,14 +9,15 @@ that take the clustering as an input (the specialists; the newest per cluster).
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 
 import numpy as np
 import viser
 
 from dashboard import markdown as md
-from dashboard.widgets import NONE, set_options
 from dashboard.store_view import StoreView
+from dashboard.widgets import NONE, locked, set_options
 from sim.constants import TABLE_TOP_Z
 
 ROOT = "/clusters"
@@ -30,7 +31,7 @@ HAND_GREY = np.array([170, 170, 170], dtype=np.uint8)
 
 
 class ClustersTab:
-    def __init__(self, server: viser.ViserServer, view: StoreView, on_show: Callable[[str], None]):
+    def __init__(self, server: viser.ViserServer, view: StoreView, lock: threading.RLock, on_show: Callable[[str], None]):
         self.server = server
         self.view = view
         self.on_show = on_show
@@ -39,8 +40,8 @@ class ClustersTab:
         self.select = gui.add_dropdown("Clustering", [NONE])
         self.show = gui.add_button("Show samples in 3D")
         self.info = gui.add_markdown("No clustering artifact in the store yet.")
-        self.select.on_update(lambda _: self.load())
-        self.show.on_click(lambda _: self.load())
+        self.select.on_update(locked(lock, self.load))
+        self.show.on_click(locked(lock, self._show))
 
     def refresh(self) -> None:
         found = {f"{m.get('label', m.get('stage'))} · {m['key'][:8]}": m["key"]
@@ -50,6 +51,13 @@ class ClustersTab:
             return
         self._choices = found
         set_options(self.select, list(found), self.load)
+
+    def _show(self) -> None:
+        """Bring the samples into the 3D view (loading them if they are not)."""
+        if self.server.scene.get_handle_by_name(ROOT) is None:
+            self.load()
+        else:
+            self.on_show(ROOT)
 
     def load(self) -> None:
         key = self._choices.get(self.select.value)

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import viser
 
 from dashboard import markdown as md
 from dashboard.curves import X_AXES, Y_FIELDS, CurveModel, PlotData
 from dashboard.store_view import RunInfo, StoreView
-from dashboard.widgets import NONE
+from dashboard.widgets import NONE, locked
 
 MAX_POINTS = 2000
 """Per series, at most this many points reach the browser (min/max buckets)."""
@@ -20,7 +22,7 @@ TITLES = {"success_rate": "success rate", "return": "return"}
 
 
 class CurvesTab:
-    def __init__(self, server: viser.ViserServer, view: StoreView, tab: viser.GuiTabHandle):
+    def __init__(self, server: viser.ViserServer, view: StoreView, lock: threading.RLock, tab: viser.GuiTabHandle):
         self.server = server
         self.tab = tab
         self.run: RunInfo | None = None
@@ -36,7 +38,7 @@ class CurvesTab:
         self.other = gui.add_dropdown("Other metric", [NONE], order=12.0)
         self.plots[OTHER] = None
         for control in (self.x_axis, self.smoothing, self.show_raw, self.other):
-            control.on_update(lambda _: self.redraw())
+            control.on_update(locked(lock, self.redraw))
 
 
     def set_run(self, run: RunInfo | None) -> None:

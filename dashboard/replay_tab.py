@@ -6,6 +6,7 @@ scene frame per body, so a frame change only moves the body frames (and swaps th
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 
@@ -15,8 +16,8 @@ import viser
 
 from artifacts.episodes import Episode, EpisodeError, list_episodes, read_episode
 from dashboard import markdown as md
-from dashboard.widgets import NONE, set_options
 from dashboard.store_view import StoreView
+from dashboard.widgets import NONE, locked, set_options
 
 ROOT = "/replay"
 HAND_COLOUR = (110, 140, 200)
@@ -43,7 +44,7 @@ def xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
 
 
 class ReplayTab:
-    def __init__(self, server: viser.ViserServer, view: StoreView, on_show: Callable[[str], None]):
+    def __init__(self, server: viser.ViserServer, view: StoreView, lock: threading.RLock, on_show: Callable[[str], None]):
         self.server = server
         self.on_show = on_show
         self.view = view
@@ -52,6 +53,7 @@ class ReplayTab:
         self.cloud: viser.PointCloudHandle | None = None
         self._last_tick = time.monotonic()
         self._artifacts: dict[str, str] = {}
+        self._episodes: dict[str, list[str]] = {}
         gui = server.gui
         self.artifact = gui.add_dropdown("Evaluation", [NONE])
         self.name = gui.add_dropdown("Episode", [NONE])
@@ -60,17 +62,19 @@ class ReplayTab:
         self.frame = gui.add_slider("Frame", min=0, max=1, step=1, initial_value=0)
         self.show = gui.add_button("Show in 3D")
         self.info = gui.add_markdown("No recorded episodes in the store.")
-        self.show.on_click(lambda _: self._show())
-        self.artifact.on_update(lambda _: self._list_episodes())
-        self.name.on_update(lambda _: self.load())
-        self.frame.on_update(lambda _: self.show_frame(int(self.frame.value)))
+        self.show.on_click(locked(lock, self._show))
+        self.artifact.on_update(locked(lock, self._list_episodes))
+        self.name.on_update(locked(lock, self.load))
+        self.frame.on_update(locked(lock, lambda: self.show_frame(int(self.frame.value))))
 
     def refresh(self) -> None:
         """Re-list the artifacts that hold recorded episodes."""
         found = {}
         for m in self.view.manifests():
             key = str(m.get("key", ""))
-            if list_episodes(self.view.object_dir(key)):
+            if key not in self._episodes:  # artifacts are immutable: list each one once
+                self._episodes[key] = list_episodes(self.view.object_dir(key))
+            if self._episodes[key]:
                 found[f"{m.get('label', m.get('stage'))} · {key[:8]}"] = key
         if found == self._artifacts:
             return

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import threading
 import viser
 
 from dashboard import markdown as md
-from dashboard.widgets import NONE, set_options
 from dashboard.store_view import StoreView
+from dashboard.widgets import NONE, locked, set_options
 
 REPORT_STAGES = ("report",)
 MAX_BYTES = 1 << 20
@@ -14,12 +15,12 @@ MAX_BYTES = 1 << 20
 
 
 class ResultsTab:
-    def __init__(self, server: viser.ViserServer, view: StoreView):
+    def __init__(self, server: viser.ViserServer, view: StoreView, lock: threading.RLock):
         self.view = view
         self._choices: dict[str, str] = {}
         self.select = server.gui.add_dropdown("Report", [NONE])
         self.body = server.gui.add_markdown("No report artifact in the store yet.")
-        self.select.on_update(lambda _: self.load())
+        self.select.on_update(locked(lock, self.load))
 
     def refresh(self) -> None:
         found = {f"{m.get('label', m.get('stage'))} · {m['key'][:8]}": m["key"]

@@ -2,24 +2,25 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 
 import viser
 
 from dashboard import markdown as md
-from dashboard.widgets import NONE, set_options
 from dashboard.store_view import RunInfo, StoreView
+from dashboard.widgets import NONE, locked, set_options
 
 
 
 class RunsTab:
     """Widgets of the Runs tab; `on_run(run)` is called when the selected run changes."""
 
-    def __init__(self, server: viser.ViserServer, view: StoreView,
+    def __init__(self, server: viser.ViserServer, view: StoreView, lock: threading.RLock,
                  on_run: Callable[[RunInfo | None], None]):
         self.view = view
         self.on_run = on_run
-        self.runs: list[RunInfo] = []
+        self.runs: list[RunInfo] | None = None
         gui = server.gui
         self.run_select = gui.add_dropdown("Run", [NONE])
         self.header = gui.add_markdown("")
@@ -28,18 +29,18 @@ class RunsTab:
         self.manifest_md = gui.add_markdown("")
         with gui.add_folder("Run details", expand_by_default=False):
             self.config_md = gui.add_markdown("")
-        self.run_select.on_update(lambda _: self._show_run())
-        self.node_select.on_update(lambda _: self._show_manifest())
+        self.run_select.on_update(locked(lock, self._show_run))
+        self.node_select.on_update(locked(lock, self._show_manifest))
 
     @property
     def selected(self) -> RunInfo | None:
-        return next((r for r in self.runs if r.run_id == self.run_select.value), None)
+        return next((r for r in self.runs or [] if r.run_id == self.run_select.value), None)
 
     def refresh(self) -> None:
         """Re-read the run records. The selection follows the newest run while it is on the
         newest; a run picked by hand stays selected."""
         runs = self.view.runs()
-        if _fingerprint(runs) == _fingerprint(self.runs):
+        if self.runs is not None and _fingerprint(runs) == _fingerprint(self.runs):
             return
         follow = not self.runs or self.run_select.value == self.runs[0].run_id
         self.runs = runs

@@ -32,12 +32,17 @@ def open_dashboard(browser: Browser, port: int, timeout: float = 60.0) -> None:
                      timeout=timeout)
 
 
-def select_tab(browser: Browser, name: str) -> None:
-    if not browser.click_text(name, "[role=tab]"):
-        raise RuntimeError(f"No tab {name!r} on the page.")
-    browser.wait_for(
-        f"[...document.querySelectorAll('[role=tab]')].some(e => e.innerText.trim() === {name!r}"
-        " && e.getAttribute('aria-selected') === 'true')", timeout=10)
+def select_tab(browser: Browser, name: str, timeout: float = 15.0) -> None:
+    """Click a tab until the page shows it selected (a click during a re-layout can miss)."""
+    selected = (f"[...document.querySelectorAll('[role=tab]')].some(e => e.innerText.trim() === {name!r}"
+                " && e.getAttribute('aria-selected') === 'true')")
+    deadline = time.monotonic() + timeout
+    while not browser.evaluate(selected):
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"tab {name!r} did not open within {timeout} s")
+        if not browser.click_text(name, "[role=tab]"):
+            raise RuntimeError(f"No tab {name!r} on the page.")
+        time.sleep(0.3)
 
 
 def dismiss_toasts(browser: Browser) -> None:

@@ -12,7 +12,7 @@ from datetime import datetime
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from artifacts.manifest import read_manifest
+from artifacts.manifest import MANIFEST, read_manifest
 from artifacts.runs import load_runs, run_is_live
 from artifacts.store import Store
 
@@ -58,6 +58,7 @@ class StoreView:
     def __init__(self, root: Path):
         self.store = Store(root)
         self.root = self.store.root
+        self._manifests: dict[str, tuple[int, dict | None]] = {}
 
     # --- artifacts -------------------------------------------------------------------------
     def object_dir(self, key: str) -> Path:
@@ -65,8 +66,20 @@ class StoreView:
         return self.store.object_dir(key)
 
     def manifest(self, key: str) -> dict | None:
-        """The artifact's manifest, or None when it is not (yet) published."""
-        return read_manifest(self.object_dir(key))
+        """The artifact's manifest, or None when it is not (yet) published.
+
+        Cached by the manifest file's mtime: polling a large store re-reads only what changed.
+        """
+        folder = self.object_dir(key)
+        try:
+            stamp = (folder / MANIFEST).stat().st_mtime_ns
+        except OSError:
+            self._manifests.pop(key, None)
+            return None
+        cached = self._manifests.get(key)
+        if cached is None or cached[0] != stamp:
+            cached = self._manifests[key] = (stamp, read_manifest(folder))
+        return cached[1]
 
     def summary(self, key: str) -> dict | None:
         return _read_json(self.object_dir(key) / "summary.json")

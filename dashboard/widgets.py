@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Sequence
 
 import viser
@@ -22,3 +23,12 @@ def set_options(dropdown: viser.GuiDropdownHandle, options: Sequence[str],
     dropdown.options = options
     if dropdown.value == current:
         on_same()
+
+
+def locked(lock: threading.RLock, fn: Callable[[], None]) -> Callable[[object], None]:
+    """A viser callback that runs `fn()` holding the dashboard's lock (callbacks come from
+    viser's threads while the poll thread updates the same widgets)."""
+    def callback(_event: object) -> None:
+        with lock:
+            fn()
+    return callback

@@ -129,3 +129,37 @@ def test_export_rrd_names_the_missing_episode(session, capsys):
     assert workflow_main(["export-rrd", "--store", str(dash.view.root), keys["eval"][:8],
                           "--episode", "nope"]) == 2
     assert "no episode 'nope'; it has: task0" in capsys.readouterr().err
+
+
+def test_clusters_and_results_tabs(session):
+    dash, browser, _, _ = session
+    select_tab(browser, "Clusters")
+    assert browser.click_text("Show samples in 3D")
+    text = browser.wait_for("(t => t.includes('12 tasks in 2 clusters') && t)(document.body.innerText)")
+    assert "0.600" in text and "0.700" in text  # per-cluster success of the specialists
+    with dash.lock:
+        names = {dash.server.scene.get_handle_by_name(f"/clusters/c{c}") is not None for c in (0, 1)}
+    assert names == {True}
+    select_tab(browser, "Results")
+    text = browser.wait_for("(t => t.includes('test_unseen') && t)(document.body.innerText)")
+    assert "results.md" in text and "0.55" in text
+
+
+def test_playback_advances_frames(session):
+    dash, _, _, _ = session
+    with dash.lock:
+        dash.replay.frame.value = 0
+        dash.replay.playing.value = True
+    time.sleep(0.5)
+    with dash.lock:
+        dash.replay.playing.value = False
+        frame = int(dash.replay.frame.value)
+    assert 3 <= frame <= 39  # 30 frames / s
+
+
+def test_an_empty_store_says_what_is_missing(tmp_path):
+    with Dashboard(tmp_path, port=free_port(), environment_map=False) as dash:
+        assert "No runs in the store" in dash.runs.header.content
+        assert dash.clusters.info.content == "No clustering artifact in the store yet."
+        assert dash.replay.episode is None
+        assert "No report artifact" in dash.results.body.content
