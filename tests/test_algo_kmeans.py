@@ -2,6 +2,7 @@
 
 import numpy as np
 import torch
+from algo_reach_env import one_thread  # noqa: F401 (autouse fixture)
 from sklearn.cluster import KMeans
 from sklearn.metrics import adjusted_rand_score
 
