@@ -23,8 +23,8 @@ from dashboard.store_view import RunInfo, StoreView
 TABS = ("Runs", "Curves", "Clusters", "Replay", "Results")
 TICK_S = 1.0 / 30.0
 """Playback tick period."""
-CAMERA_EYE = (0.7, -0.7, 1.2)
-CAMERA_TARGET = (0.0, 0.0, 0.75)
+CAMERA_EYE = (0.45, -0.6, 1.0)
+CAMERA_TARGET = (0.1, 0.0, 0.7)
 """Initial 3D view (metres): the table top is at z = 0.6, the goal 0.3 m above it."""
 
 

@@ -17,7 +17,7 @@ import viser
 
 from dashboard import markdown as md
 from dashboard.store_view import StoreView
-from dashboard.widgets import NONE, locked, set_options
+from dashboard.widgets import ArtifactPicker, locked
 from sim.constants import TABLE_TOP_Z
 
 ROOT = "/clusters"
@@ -35,22 +35,16 @@ class ClustersTab:
         self.server = server
         self.view = view
         self.on_show = on_show
-        self._choices: dict[str, str] = {}
         gui = server.gui
-        self.select = gui.add_dropdown("Clustering", [NONE])
+        self.picker = ArtifactPicker(
+            gui, "Clustering", view, lambda m: any(s in str(m.get("stage", "")) for s in CLUSTER_STAGES),
+            self.load, lock)
         self.show = gui.add_button("Show samples in 3D")
         self.info = gui.add_markdown("No clustering artifact in the store yet.")
-        self.select.on_update(locked(lock, self.load))
         self.show.on_click(locked(lock, self._show))
 
     def refresh(self) -> None:
-        found = {f"{m.get('label', m.get('stage'))} · {m['key'][:8]}": m["key"]
-                 for m in self.view.manifests()
-                 if any(s in str(m.get("stage", "")) for s in CLUSTER_STAGES)}
-        if found == self._choices:
-            return
-        self._choices = found
-        set_options(self.select, list(found), self.load)
+        self.picker.refresh()
 
     def _show(self) -> None:
         """Bring the samples into the 3D view (loading them if they are not)."""
@@ -60,7 +54,7 @@ class ClustersTab:
             self.on_show(ROOT)
 
     def load(self) -> None:
-        key = self._choices.get(self.select.value)
+        key = self.picker.key
         self.server.scene.remove_by_name(ROOT)
         if key is None:
             self.info.content = "No clustering artifact in the store yet."

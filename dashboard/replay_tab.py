@@ -17,7 +17,7 @@ import viser
 from artifacts.episodes import Episode, EpisodeError, list_episodes, read_episode
 from dashboard import markdown as md
 from dashboard.store_view import StoreView
-from dashboard.widgets import NONE, locked, set_options
+from dashboard.widgets import NONE, ArtifactPicker, locked, set_options
 
 ROOT = "/replay"
 HAND_COLOUR = (110, 140, 200)
@@ -52,10 +52,10 @@ class ReplayTab:
         self.bodies: list[viser.FrameHandle] = []
         self.cloud: viser.PointCloudHandle | None = None
         self._last_tick = time.monotonic()
-        self._artifacts: dict[str, str] = {}
         self._episodes: dict[str, list[str]] = {}
         gui = server.gui
-        self.artifact = gui.add_dropdown("Evaluation", [NONE])
+        self.picker = ArtifactPicker(gui, "Evaluation", view, self._has_episodes,
+                                     self._list_episodes, lock)
         self.name = gui.add_dropdown("Episode", [NONE])
         self.playing = gui.add_checkbox("Play", initial_value=False)
         self.fps = gui.add_slider("Frames / s", min=1, max=60, step=1, initial_value=30)
@@ -63,28 +63,22 @@ class ReplayTab:
         self.show = gui.add_button("Show in 3D")
         self.info = gui.add_markdown("No recorded episodes in the store.")
         self.show.on_click(locked(lock, self._show))
-        self.artifact.on_update(locked(lock, self._list_episodes))
         self.name.on_update(locked(lock, self.load))
         self.frame.on_update(locked(lock, lambda: self.show_frame(int(self.frame.value))))
 
     def refresh(self) -> None:
         """Re-list the artifacts that hold recorded episodes."""
-        found = {}
-        for m in self.view.manifests():
-            key = str(m.get("key", ""))
-            if key not in self._episodes:  # artifacts are immutable: list each one once
-                self._episodes[key] = list_episodes(self.view.object_dir(key))
-            if self._episodes[key]:
-                found[f"{m.get('label', m.get('stage'))} · {key[:8]}"] = key
-        if found == self._artifacts:
-            return
-        self._artifacts = found
-        set_options(self.artifact, list(found), self._list_episodes)
+        self.picker.refresh()
+
+    def _has_episodes(self, manifest: dict) -> bool:
+        key = str(manifest["key"])
+        if key not in self._episodes:  # artifacts are immutable: list each one once
+            self._episodes[key] = list_episodes(self.view.object_dir(key))
+        return bool(self._episodes[key])
 
     def _list_episodes(self) -> None:
-        key = self._artifacts.get(self.artifact.value)
-        names = list_episodes(self.view.object_dir(key)) if key else []
-        set_options(self.name, names, self.load)
+        key = self.picker.key
+        set_options(self.name, self._episodes.get(key, []) if key else [], self.load)
 
     def _show(self) -> None:
         """Bring the replay into the 3D view (loading the episode if none is loaded)."""
@@ -95,7 +89,7 @@ class ReplayTab:
 
     def load(self) -> None:
         """Read the selected episode and build its scene (bodies, goal, cloud)."""
-        key = self._artifacts.get(self.artifact.value)
+        key = self.picker.key
         self.server.scene.remove_by_name(ROOT)
         self.bodies, self.cloud, self.episode = [], None, None
         if key is None or self.name.value == NONE:

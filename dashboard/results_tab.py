@@ -7,7 +7,7 @@ import viser
 
 from dashboard import markdown as md
 from dashboard.store_view import StoreView
-from dashboard.widgets import NONE, locked, set_options
+from dashboard.widgets import ArtifactPicker
 
 REPORT_STAGES = ("report",)
 MAX_BYTES = 1 << 20
@@ -17,22 +17,16 @@ MAX_BYTES = 1 << 20
 class ResultsTab:
     def __init__(self, server: viser.ViserServer, view: StoreView, lock: threading.RLock):
         self.view = view
-        self._choices: dict[str, str] = {}
-        self.select = server.gui.add_dropdown("Report", [NONE])
+        self.picker = ArtifactPicker(
+            server.gui, "Report", view, lambda m: any(s in str(m.get("stage", "")) for s in REPORT_STAGES),
+            self.load, lock)
         self.body = server.gui.add_markdown("No report artifact in the store yet.")
-        self.select.on_update(locked(lock, self.load))
 
     def refresh(self) -> None:
-        found = {f"{m.get('label', m.get('stage'))} · {m['key'][:8]}": m["key"]
-                 for m in self.view.manifests()
-                 if any(s in str(m.get("stage", "")) for s in REPORT_STAGES)}
-        if found == self._choices:
-            return
-        self._choices = found
-        set_options(self.select, list(found), self.load)
+        self.picker.refresh()
 
     def load(self) -> None:
-        key = self._choices.get(self.select.value)
+        key = self.picker.key
         if key is None:
             self.body.content = "No report artifact in the store yet."
             return

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from artifacts.episodes import Episode, EpisodeError, list_episodes, read_episode, write_episode
+from artifacts.episodes import EpisodeError, list_episodes, read_episode, write_episode
 from dashboard_testing import demo_episode
 
 
