@@ -53,8 +53,8 @@ class Link:
 
 
 _D = math.radians
-_THUMB_DIR = (0.5, 0.8660254, 0.0)
-_THUMB_FLEX = (-0.8660254, 0.5, 0.0)   # z x thumb direction: positive flexes towards the palm
+_THUMB_DIR = (0.4226183, 0.9063078, 0.0)   # 65 deg from the fingers, in the palm plane
+_THUMB_FLEX = (-0.9063078, 0.4226183, 0.0)   # z x thumb direction: positive flexes towards the palm
 _X, _FLEX, _ABD = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
 _LF_J5_AXIS = (0.8191520, 0.5735764, 0.0)   # Shadow LFJ5 axis (55 deg from the finger axis)
 
@@ -82,14 +82,14 @@ def _finger(p: str, knuckle: Vec3, lengths: tuple[float, float, float], radius: 
 
 def _thumb() -> list[Link]:
     """Thumb: base THJ5 (rotation under the palm) + THJ4, THJ3 + THJ2 at the proximal end, THJ1."""
-    b = (0.030, 0.034, -0.008)
+    b = (0.005, 0.030, -0.012)
     l0, l1, l2 = 0.038, 0.032, 0.0275
     d = np.array(_THUMB_DIR)
     m = tuple(float(v) for v in np.array(b) + l0 * d)
     t = tuple(float(v) for v in np.array(b) + (l0 + l1) * d)
     return [
         Link("thproximal", "palm", b, _THUMB_DIR, l0, 0.011,
-             (Dof("THJ5", (-1.0, 0.0, 0.0), _D(-60), _D(60)), Dof("THJ4", (0.0, 0.0, -1.0), 0.0, _D(70)))),
+             (Dof("THJ5", (-1.0, 0.0, 0.0), _D(-60), _D(60)), Dof("THJ4", _THUMB_FLEX, 0.0, _D(70)))),
         Link("thmiddle", "thproximal", m, _THUMB_DIR, l1, 0.010,
              (Dof("THJ3", _THUMB_FLEX, _D(-12), _D(12)), Dof("THJ2", (0.0, 0.0, -1.0), _D(-40), _D(40)))),
         Link("thdistal", "thmiddle", t, _THUMB_DIR, l2, 0.009,
