@@ -7,6 +7,7 @@ nothing else is served.
 
 from __future__ import annotations
 
+import logging
 import threading
 from pathlib import Path
 
@@ -20,6 +21,7 @@ from dashboard.results_tab import ResultsTab
 from dashboard.runs_tab import RunsTab
 from dashboard.store_view import RunInfo, StoreView
 
+log = logging.getLogger(__name__)
 TABS = ("Runs", "Curves", "Clusters", "Replay", "Results")
 TICK_S = 1.0 / 30.0
 """Playback tick period."""
@@ -97,7 +99,10 @@ class Dashboard:
                 self.replay.tick()
             if elapsed >= next_poll:
                 next_poll = elapsed + self.poll_s
-                self.refresh()
+                try:
+                    self.refresh()
+                except Exception:  # a half-written file must not stop the live view for good
+                    log.exception("dashboard: polling the store failed; retrying next poll")
 
     def stop(self) -> None:
         self._stop.set()

@@ -35,5 +35,5 @@ class ResultsTab:
         for path in sorted(folder.rglob("*.md")):
             if path.is_symlink() or path.stat().st_size > MAX_BYTES:
                 continue
-            parts.append(f"#### {md.text(path.relative_to(folder))}\n\n{md.text(path.read_text())}")
+            parts.append(f"#### {md.text(path.relative_to(folder))}\n\n{md.text(path.read_text(errors='replace'))}")
         self.body.content = "\n\n".join(parts) or f"Report `{key[:12]}` has no Markdown files."

@@ -163,3 +163,19 @@ def test_an_empty_store_says_what_is_missing(tmp_path):
         assert dash.clusters.info.content == "No clustering artifact in the store yet."
         assert dash.replay.episode is None
         assert "No report artifact" in dash.results.body.content
+
+
+def test_corrupt_artifacts_are_reported_not_fatal(tmp_path):
+    b = StoreBuilder(tmp_path)
+    tasks = b.artifact("t", "task_samples")
+    b.artifact("c", "clustering", inputs={"samples": tasks},
+               files={"clusters.npz": lambda p: np.savez(p, wrong=np.zeros(3))})
+    b.artifact("e", "evaluate", files={"episodes/broken.npz": b"not a zip"})
+    b.record.finish("complete")
+    with Dashboard(tmp_path, port=free_port(), environment_map=False) as dash:
+        assert dash.clusters.info.content.startswith("Cannot read clustering")
+        assert "assignment" in dash.clusters.info.content
+        assert dash.replay.episode is None
+        assert "Cannot show this episode" in dash.replay.info.content
+        assert "re-record it" in dash.replay.info.content
+        assert len(dash.runs.runs[0].nodes) == 3
