@@ -87,6 +87,24 @@ def _accumulate_overflow(per_world: wp.array(dtype=wp.int32),
         acc[0] = 1
 
 
+def _on_env_stream(method):
+    """Run a public method with torch on Warp's stream of the env's device (CUDA), ordered after the
+    caller's stream and before the caller's later work, without a host synchronisation."""
+
+    def wrapped(self, *args, **kwargs):
+        if not self.wp_device.is_cuda:
+            return method(self, *args, **kwargs)
+        caller = torch.cuda.current_stream(self.device)
+        self._torch_stream.wait_stream(caller)
+        with torch.cuda.stream(self._torch_stream):
+            out = method(self, *args, **kwargs)
+        caller.wait_stream(self._torch_stream)
+        return out
+
+    wrapped.__doc__, wrapped.__name__ = method.__doc__, method.__name__
+    return wrapped
+
+
 class GraspEnv:
     """Batched grasp-and-lift environment; see docs/design.md for the interface."""
 
@@ -96,14 +114,17 @@ class GraspEnv:
             config.device = "cuda" if wp.is_cuda_available() else "cpu"
         self.wp_device = wp.get_device(config.device)
         self.device = torch.device(wp.device_to_torch(self.wp_device))
+        if self.wp_device.is_cuda:
+            self._torch_stream = wp.stream_to_torch(self.wp_device.stream)
         if int(tasks.object_index.max()) >= len(objects) or int(tasks.object_index.min()) < 0:
             raise ValueError(f"TaskTable.object_index must lie in [0, {len(objects)}) for this ObjectSet")
         self.objects, self.tasks = objects, tasks
-        W = self.num_worlds = config.num_worlds
+        W = self.num_worlds = self.num_envs = config.num_worlds  # num_envs: the algorithms' VecEnv name
         self.num_actions = 24
         with wp.ScopedDevice(self.wp_device):
             self._build()
         self._init_torch(tasks)
+        wp.synchronize_device(self.wp_device)
         self._graph = None
         self._cloud = None
         if config.point_cloud:
@@ -185,6 +206,7 @@ class GraspEnv:
         self._all = torch.ones(W, dtype=torch.bool, device=dev)
 
     # ---------------------------------------------------------------- public API
+    @_on_env_stream
     def set_task_weights(self, weights) -> None:
         """Sampling weights (num_tasks,) for future resets; 0 = never. At least one must be positive."""
         w = torch.as_tensor(weights, dtype=torch.float32, device=self.device).flatten()
@@ -192,6 +214,7 @@ class GraspEnv:
             raise ValueError(f"task weights must be {len(self.tasks)} finite non-negative values with a positive sum")
         self.task_weights = w
 
+    @_on_env_stream
     def reset(self, task_ids: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """Reset every world and return the first observations. Tasks are drawn by the weights, or given
         per world by `task_ids` (W,) (evaluation of chosen tasks)."""
@@ -202,6 +225,7 @@ class GraspEnv:
         self.progress.copy_(torch.from_numpy(self._clock))
         return self._observe()
 
+    @_on_env_stream
     def step(self, actions: torch.Tensor):
         """Apply actions (W, 24) in (-1, 1), advance 1/60 s; returns obs, reward (W,), done (W,), info."""
         a = torch.nan_to_num(torch.as_tensor(actions, device=self.device, dtype=torch.float32), 0.0).clamp(-1.0, 1.0)
@@ -251,7 +275,6 @@ class GraspEnv:
             self.solver.step(s[0], s[1], self.control, self.contacts, self.dt, observables=self.observables)
             wp.launch(_accumulate_overflow, dim=self.num_worlds, inputs=[self.observables.overflow], outputs=[self._overflow])
             s[0], s[1] = s[1], s[0]
-        self.tip_sensor.update(s[0], self.contacts, observables=self.observables)
 
     def _simulate(self):
         with wp.ScopedDevice(self.wp_device):
@@ -260,10 +283,11 @@ class GraspEnv:
             elif self._graph is None:
                 self._physics()            # warm-up: compiles kernels and allocates lazy buffers
                 with wp.ScopedCapture() as cap:
-                    self._physics()
+                    self._physics()        # recorded, not run
                 self._graph = cap.graph
             else:
                 wp.capture_launch(self._graph)
+            self.tip_sensor.update(self.states[0], self.contacts, observables=self.observables)
 
     def _state(self) -> dict[str, torch.Tensor]:
         bq = self.body_q.clone()
@@ -297,6 +321,7 @@ class GraspEnv:
             obs["point_cloud"], obs["point_label"] = self._cloud.compute()
         return obs
 
+    @_on_env_stream
     def reset_worlds(self, worlds: torch.Tensor) -> dict[str, torch.Tensor]:
         """Reset only the worlds in the bool mask `worlds` (W,) to the start of their current task (the
         others are untouched, bit for bit); returns observations of all worlds."""
@@ -306,6 +331,7 @@ class GraspEnv:
         self._clock[mask.cpu().numpy()] = 0
         return self._observe()
 
+    @_on_env_stream
     def compute_reward_terms(self, actions: torch.Tensor) -> dict[str, torch.Tensor]:
         """Unscaled reward terms (W,) of the current state (see sim.reward); actions (W, 24) give a_z."""
         st = self._state()

@@ -1,0 +1,138 @@
+"""Throughput benchmark of GraspEnv: `python -m sim.bench --worlds 1024 4096 16384 --steps 200 [--point-cloud]`.
+
+Prints one row per world count: env steps/s state-only (and with point clouds), and the ms per
+control step split into physics (collision + solver substeps), observations + reward + resets, and
+the point cloud. With --camera it also times Newton's SensorCamera (depth + shape index) rendering
+the same 5 views at the same resolution, for comparison with the Warp ray caster.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+import trimesh
+import warp as wp
+
+from sim.env import EnvConfig, GraspEnv
+from sim.objects import ObjectSet, TaskTable
+
+
+def bench_objects(n: int = 8, seed: int = 0) -> ObjectSet:
+    """Graspable primitives of random sizes (boxes, spheres, cylinders, capsules)."""
+    rng = np.random.default_rng(seed)
+    meshes = {}
+    for i in range(n):
+        s = rng.uniform(0.02, 0.035)
+        kind = i % 4
+        if kind == 0:
+            m = trimesh.creation.box(rng.uniform(0.03, 0.07, 3))
+        elif kind == 1:
+            m = trimesh.creation.icosphere(2, s)
+        elif kind == 2:
+            m = trimesh.creation.cylinder(s, rng.uniform(0.04, 0.1), sections=16)
+        else:
+            m = trimesh.creation.capsule(rng.uniform(0.03, 0.06), s, count=[8, 8])
+        meshes[f"obj{i}"] = m
+    return ObjectSet.from_meshes(meshes)
+
+
+def _sync(env: GraspEnv):
+    wp.synchronize_device(env.wp_device)
+
+
+def _timed(env: GraspEnv, fn, n: int) -> float:
+    _sync(env)
+    t = time.perf_counter()
+    for _ in range(n):
+        fn()
+    _sync(env)
+    return (time.perf_counter() - t) / n * 1e3
+
+
+def run(worlds: int, steps: int, point_cloud: bool, camera: bool, device: str | None) -> dict:
+    objs = bench_objects()
+    rng = np.random.default_rng(0)
+    tasks = TaskTable.upright(objs, yaw=rng.uniform(-np.pi, np.pi, len(objs)))
+    env = GraspEnv(EnvConfig(num_worlds=worlds, device=device, point_cloud=point_cloud), objs, tasks)
+    cloud, env._cloud = env._cloud, None
+    gen = torch.Generator(device=env.device).manual_seed(0)
+    actions = [torch.rand(worlds, 24, device=env.device, generator=gen) * 2 - 1 for _ in range(16)]
+    k = iter(range(10**9))
+    step = lambda: env.step(actions[next(k) % 16])
+    for _ in range(5):
+        step()                                          # warm-up: kernels, graph capture
+    row = {"worlds": worlds, "step_ms": _timed(env, step, steps)}
+    row["physics_ms"] = _timed(env, env._simulate, max(steps // 4, 5))
+    row["obs_ms"] = row["step_ms"] - row["physics_ms"]
+    row["state_sps"] = worlds / row["step_ms"] * 1e3
+    if cloud is not None:
+        cloud.compute()
+        row["cloud_ms"] = _timed(env, cloud.compute, max(steps // 4, 5))
+        row["cloud_sps"] = worlds / (row["step_ms"] + row["cloud_ms"]) * 1e3
+        if camera:
+            row["camera_ms"] = _camera_ms(env, cloud, max(steps // 10, 3))
+    return row
+
+
+def _camera_ms(env: GraspEnv, cloud, n: int) -> float:
+    """Time SensorCamera rendering the 5 views of every world at the cloud's resolution."""
+    import math
+
+    from newton.sensors import SensorCamera
+    from scipy.spatial.transform import Rotation
+
+    from sim.constants import CAMERA_EYES, CAMERA_TARGET, TABLE_TOP_Z
+
+    res, W = cloud.cfg.resolution, env.num_worlds
+    with wp.ScopedDevice(env.wp_device):
+        cam = SensorCamera(env.model, load_textures=False)
+        views = wp.array(np.repeat(np.arange(W), len(CAMERA_EYES)).astype(np.int32), dtype=wp.int32)
+        rays = SensorCamera.compute_camera_rays_pinhole(res, res, camera_fov=math.radians(40.0))
+        poses = []
+        for eye in CAMERA_EYES:
+            e = np.array(eye) + [0, 0, TABLE_TOP_Z]
+            tgt = np.array(CAMERA_TARGET) + [0, 0, TABLE_TOP_Z]
+            f = (tgt - e) / np.linalg.norm(tgt - e)
+            up = np.array([0, 0, 1.0]) if abs(f[2]) < 0.9 else np.array([1.0, 0, 0])
+            r = np.cross(f, up)
+            r /= np.linalg.norm(r)
+            rot = np.stack([r, np.cross(r, f), -f], 1)      # camera looks along local -z, +y up
+            poses.append(wp.transform(wp.vec3(*e), wp.quat(*Rotation.from_matrix(rot).as_quat())))
+        xf = wp.array(poses * W, dtype=wp.transformf)
+        nv = W * len(CAMERA_EYES)
+        depth = cam.allocate_image_depth(nv, res, res)
+        sid = cam.allocate_image_shape_index(nv, res, res)
+
+        def render():
+            env.model.bvh_refit_shapes(env.states[0])
+            cam.update(env.states[0], xf, rays, depth_image=depth, shape_index_image=sid, world_indices=views)
+
+        render()
+        return _timed(env, render, n)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--worlds", type=int, nargs="+", default=[1024, 4096, 16384])
+    p.add_argument("--steps", type=int, default=200)
+    p.add_argument("--point-cloud", action="store_true")
+    p.add_argument("--camera", action="store_true", help="also time Newton's SensorCamera on the same views")
+    p.add_argument("--device", default=None)
+    a = p.parse_args(argv)
+    dev = wp.get_device(a.device)
+    name = torch.cuda.get_device_name(dev.ordinal) if dev.is_cuda else f"CPU ({dev.name})"
+    print(f"device: {name}  warp {wp.__version__}  torch {torch.__version__}")
+    head = f"{'worlds':>7} {'state sps':>11} {'cloud sps':>11} {'step ms':>8} {'physics':>8} {'obs+rew':>8} {'cloud ms':>9} {'camera ms':>9}"
+    print(head)
+    for w in a.worlds:
+        r = run(w, a.steps, a.point_cloud, a.camera, a.device)
+        f = lambda k, fmt: format(r[k], fmt) if k in r else "-"
+        print(f"{w:>7} {f('state_sps', '11.0f')} {f('cloud_sps', '11.0f'):>11} {f('step_ms', '8.2f')} {f('physics_ms', '8.2f')} "
+              f"{f('obs_ms', '8.2f')} {f('cloud_ms', '9.2f'):>9} {f('camera_ms', '9.2f'):>9}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
