@@ -148,6 +148,10 @@ def compute_rest_poses(ds: Dataset, p: RestPoseParams, device: str, progress: Ca
         quats = np.concatenate([random_quats(np.random.default_rng([p.seed, int(i), rnd]), p.drops_per_object)
                                 for i in todo])
         start = place(ds, objs, quats, np.full(len(objs), p.clearance))
+        # batch objects of similar piece counts: every world of a batch carries as many shape rows
+        # as the batch's largest object has pieces
+        by_pieces = np.argsort([ds.objects[i]["n_pieces"] for i in objs], kind="stable")
+        objs, start = objs[by_pieces], start[by_pieces]
         for s in progress(range(0, len(objs), p.max_worlds), desc=f"rest poses: drop batches (round {rnd})"):
             sl = slice(s, s + p.max_worlds)
             rest, ok = _drop_batch(ds, objs[sl], start[sl], p, device, timing)

@@ -35,18 +35,25 @@ class DropSim:
     """Speculative contact gap, metres."""
 
 
-def _object_builder(ds: Dataset, i: int, sim: DropSim) -> ModelBuilder:
-    """A world: the static table (top at TABLE_TOP_Z) and object i as a free body with its
-    mass, centre of mass and inertia from objects.json (overlapping pieces are not double counted)."""
-    o = ds.objects[i]
+def _table_world(sim: DropSim) -> tuple[ModelBuilder, int]:
+    """A world's builder: the static table (top at TABLE_TOP_Z) and an empty free object body."""
     b = ModelBuilder()
     SolverMuJoCo.register_custom_attributes(b)
     hx, hy, hz = TABLE_HALF_EXTENTS
     b.add_shape_box(-1, xform=wp.transform((0.0, 0.0, TABLE_TOP_Z - hz), wp.quat_identity()), hx=hx, hy=hy, hz=hz,
                     cfg=ModelBuilder.ShapeConfig(mu=sim.friction, gap=sim.gap), label="table")
-    body = b.add_body(xform=wp.transform((0.0, 0.0, TABLE_TOP_Z + 0.2), wp.quat_identity()),
-                      mass=o["mass"], com=wp.vec3(*o["com"]), inertia=wp.mat33(*np.ravel(o["inertia"])),
-                      lock_inertia=True, label="object")
+    body = b.add_body(xform=wp.transform((0.0, 0.0, TABLE_TOP_Z + 0.2), wp.quat_identity()), label="object")
+    return b, body
+
+
+def _object_variant(ds: Dataset, i: int, sim: DropSim) -> ModelBuilder:
+    """Object i as a one-body builder: its convex pieces, and its mass, centre of mass and inertia
+    from objects.json (so overlapping pieces are not double counted)."""
+    o = ds.objects[i]
+    b = ModelBuilder()
+    SolverMuJoCo.register_custom_attributes(b)
+    body = b.add_body(mass=o["mass"], com=wp.vec3(*o["com"]), inertia=wp.mat33(*np.ravel(o["inertia"])),
+                      lock_inertia=True, label=o["name"])
     cfg = ModelBuilder.ShapeConfig(mu=sim.friction, mu_torsional=sim.torsional_friction, gap=sim.gap, density=0.0)
     for v, f in ds.pieces[i]:
         b.add_shape_convex_hull(body, mesh=newton.Mesh(v.astype(np.float32), f.reshape(-1).astype(np.int32),
@@ -79,20 +86,25 @@ def random_quats(rng: np.random.Generator, n: int) -> np.ndarray:
 
 class DropBatch:
     """Worlds `w = 0..W-1`, world w holding object `objects[w]` at pose `poses[w]` (px py pz qx qy qz qw,
-    world frame) at rest; `advance(seconds)` steps them all and returns the poses (W, 7)."""
+    world frame) at rest; `advance(seconds)` steps them all and returns the poses (W, 7).
+
+    Every world is a copy of one builder (table + object body); the objects are body variants
+    selected per world, stored once each (notes/newton.md §3.2): building W worlds costs little
+    more than building one."""
 
     def __init__(self, ds: Dataset, objects: np.ndarray, poses: np.ndarray, device: str, sim: DropSim):
         self.sim, self.device = sim, wp.get_device(device)
         self.W = len(objects)
+        uniq, variant = np.unique(objects, return_inverse=True)
+        proto, body = _table_world(sim)
+        proto.add_body_variants(body, [_object_variant(ds, int(i), sim) for i in uniq])
         scene = ModelBuilder()
         SolverMuJoCo.register_custom_attributes(scene)
-        order = np.argsort(objects, kind="stable")   # replicate each object's builder over its worlds
-        uniq, counts = np.unique(objects[order], return_counts=True)
-        for i, c in zip(uniq, counts):
-            scene.replicate(_object_builder(ds, int(i), sim), int(c))
-        self.order = order
+        scene.replicate(proto, self.W)
         with wp.ScopedDevice(self.device):
             self.model = scene.finalize(device=self.device)
+            self.model.select_body_variants(wp.array(variant.astype(np.int32)),
+                                            bodies=wp.array(np.arange(self.W, dtype=np.int32) * proto.body_count + body))
             self.solver = SolverMuJoCo(self.model, solver="newton", integrator="implicitfast", cone="elliptic",
                                        impratio=10.0, iterations=sim.iterations, ls_iterations=30,
                                        nconmax=sim.contacts_per_world, njmax=4 * sim.contacts_per_world,
@@ -106,9 +118,9 @@ class DropBatch:
         self.restart(poses)
 
     def restart(self, poses: np.ndarray) -> None:
-        """Put every world's object at `poses` (W, 7) (input order) at rest; clears solver warm starts."""
+        """Put every world's object at `poses` (W, 7) at rest; clears solver warm starts."""
         with wp.ScopedDevice(self.device):
-            self.model.joint_q.assign(np.ascontiguousarray(poses[self.order], dtype=np.float32).reshape(-1))
+            self.model.joint_q.assign(np.ascontiguousarray(poses, dtype=np.float32).reshape(-1))
             self.model.joint_qd.zero_()
             self.solver.reset(self.s0)
             newton.eval_fk(self.model, self.s0.joint_q, self.s0.joint_qd, self.s0)
@@ -135,9 +147,7 @@ class DropBatch:
                 else:
                     self._steps()
             bq = self.s0.body_q.numpy().reshape(self.W, 7)
-        out = np.empty_like(bq)
-        out[self.order] = bq
-        return out.astype(np.float64)
+        return bq.astype(np.float64)
 
 
 def place(ds: Dataset, objects: np.ndarray, quat: np.ndarray, clearance: np.ndarray) -> np.ndarray:
