@@ -22,7 +22,10 @@ TITLES = {"success_rate": "success rate", "return": "return"}
 
 
 class CurvesTab:
-    def __init__(self, server: viser.ViserServer, view: StoreView, lock: threading.RLock, tab: viser.GuiTabHandle):
+    """Plots are (re)built inside `tab`, at fixed orders below the controls."""
+
+    def __init__(self, server: viser.ViserServer, view: StoreView, lock: threading.RLock,
+                 tab: viser.GuiTabHandle):
         self.server = server
         self.tab = tab
         self.run: RunInfo | None = None
@@ -33,13 +36,11 @@ class CurvesTab:
         self.smoothing = gui.add_slider("EMA smoothing", min=0.0, max=0.99, step=0.01,
                                         initial_value=0.6, order=3.0)
         self.show_raw = gui.add_checkbox("Show raw", initial_value=True, order=4.0)
-        self.plots: dict[str, viser.GuiUplotHandle | None] = {f: None for f in Y_FIELDS}
-        self.orders = {"success_rate": 10.0, "return": 11.0, OTHER: 13.0}
         self.other = gui.add_dropdown("Other metric", [NONE], order=12.0)
-        self.plots[OTHER] = None
+        self.orders = {Y_FIELDS[0]: 10.0, Y_FIELDS[1]: 11.0, OTHER: 13.0}
+        self.plots: dict[str, viser.GuiUplotHandle | None] = dict.fromkeys(self.orders)
         for control in (self.x_axis, self.smoothing, self.show_raw, self.other):
             control.on_update(locked(lock, self.redraw))
-
 
     def set_run(self, run: RunInfo | None) -> None:
         self.model.set_nodes(run.nodes if run else [])
@@ -60,10 +61,12 @@ class CurvesTab:
         self.status.content = (
             f"Run **{md.text(run.run_id)}**: {len(self.model.series)} series, {n_points} points"
             + (f", **{live} running** (live)" if live else "") if run else "No run selected.")
-        fields = self.model.fields()
-        other = [f for f in fields if f not in self.plots] or [NONE]
+        other = [f for f in self.model.fields() if f not in self.plots] or [NONE]
         if list(self.other.options) != other:
+            current = self.other.value
             self.other.options = other
+            if self.other.value != current:
+                return  # the dropdown's own callback has redrawn everything
         with self.server.atomic():
             for slot in self.plots:
                 self._draw(slot, self.other.value if slot == OTHER else slot)

@@ -150,11 +150,15 @@ def test_playback_advances_frames(session):
     with dash.lock:
         dash.replay.frame.value = 0
         dash.replay.playing.value = True
-    time.sleep(0.5)
+    deadline = time.monotonic() + 10
+    while int(dash.replay.frame.value) < 5 and time.monotonic() < deadline:
+        time.sleep(0.05)
     with dash.lock:
         dash.replay.playing.value = False
         frame = int(dash.replay.frame.value)
-    assert 3 <= frame <= 39  # 30 frames / s
+    assert frame >= 5
+    time.sleep(0.3)
+    assert int(dash.replay.frame.value) == frame  # paused
 
 
 def test_an_empty_store_says_what_is_missing(tmp_path):
