@@ -24,6 +24,15 @@ def _table(rows: list[tuple], header: tuple) -> None:
         print("  ".join(str(x).rjust(n) for x, n in zip(r, w)))
 
 
+def _progress(items, desc=None):
+    """Print one line per item with the elapsed time (for logs of long GPU runs)."""
+    items = list(items)
+    t0 = time.perf_counter()
+    for k, x in enumerate(items):
+        print(f"  {desc}: {k + 1}/{len(items)} at {time.perf_counter() - t0:.1f} s", flush=True)
+        yield x
+
+
 def _bench_generation(args) -> None:
     """Build the dataset into a temporary directory (sets args.dataset) and print its timings."""
     from stages.dataset import DatasetParams, build_dataset
@@ -64,10 +73,11 @@ def main() -> None:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--drops", type=int, default=16, help="drops per object for --rest-poses")
     ap.add_argument("--max-worlds", type=int, default=4096)
+    ap.add_argument("--subset", default=None, metavar="A:B", help="rest poses of objects A..B-1 only")
     ap.add_argument("--per-category", action="store_true", help="time each category's generation")
     args = ap.parse_args()
 
-    from stages.objects.artifact import read_dataset
+    from stages.objects.artifact import Dataset, read_dataset
 
     if args.dataset is None:
         _bench_generation(args)
@@ -87,9 +97,12 @@ def main() -> None:
 
     if args.rest_poses:
         from stages.rest_poses import RestPoseParams, compute_rest_poses
+        if args.subset:
+            a, b = (int(x) for x in args.subset.split(":"))
+            ds = Dataset(ds.objects[a:b], ds.visual[a:b], ds.pieces[a:b])
         rp = RestPoseParams(drops_per_object=args.drops, max_worlds=args.max_worlds)
         t = time.perf_counter()
-        arrays, summ = compute_rest_poses(ds, rp, args.device)
+        arrays, summ = compute_rest_poses(ds, rp, args.device, progress=_progress)
         el = time.perf_counter() - t
         steps = round(summ["simulated_s"] / rp.sim.dt)
         print(f"\nrest poses on {args.device}: {summ['n_poses']} poses for {summ['n_objects']} objects "
