@@ -3,26 +3,34 @@
 import numpy as np
 import pytest
 
-from stages.dataset import DatasetParams, build_dataset
+from stages.dataset import DatasetParams, dataset_stage
 from stages.objects.artifact import read_dataset
-from stages.objects.drop import lowest_point
-from stages.rest_poses import RestPoseParams, compute_rest_poses, remove_yaw, simulate_rest_poses
+from stages.objects.drop import lowest_point, quat_to_matrix
+from stages.rest_poses import RestPoseParams, remove_yaw, rest_poses_stage, simulate_rest_poses
 
 
 @pytest.fixture(scope="module")
 def poses(tmp_path_factory):
-    d = tmp_path_factory.mktemp("ds")
-    build_dataset(DatasetParams(n_train=4, n_test_seen=0, n_test_unseen=0, seed=1,
-                                categories=("mug", "box", "banana", "cone")), d)
-    ds = read_dataset(d)
-    params = RestPoseParams(drops_per_object=3, settle_s=1.5, check_s=0.5, verify_s=0.5)
-    arrays, summary = compute_rest_poses(ds, params, "cpu")
+    """The dataset and rest-pose stages run through the workflow graph into a store."""
+    from artifacts.store import Store
+    from workflow.graph import Graph
+
+    store = Store(tmp_path_factory.mktemp("store"))
+    g = Graph(store, out=lambda s: None)
+    dsn = g.node(dataset_stage, DatasetParams(n_train=4, n_test_seen=0, n_test_unseen=0, seed=1,
+                                              categories=("mug", "box", "banana", "cone")))
+    rpn = g.node(rest_poses_stage, RestPoseParams(drops_per_object=3, settle_s=1.5, check_s=0.5, verify_s=0.5),
+                 inputs={"dataset": dsn})
+    summary = g.result(rpn)
+    ds = read_dataset(store.open(dsn.key).path)
+    with np.load(store.open(rpn.key).path / "rest_poses.npz") as z:
+        arrays = {k: z[k] for k in z.files}
     return ds, arrays, summary
 
 
 def test_every_object_gets_poses_that_touch_the_table(poses):
     ds, a, summary = poses
-    assert summary["objects_without_pose"] == []
+    assert summary["objects_without_pose"] == [] and summary["device"] == "cpu"
     assert set(a["object_index"].tolist()) == set(range(len(ds.objects)))
     assert np.allclose(np.linalg.norm(a["quat"], axis=1), 1.0, atol=1e-5)
     for i, q, z in zip(a["object_index"], a["quat"].astype(float), a["z"].astype(float)):
@@ -42,7 +50,6 @@ def test_yaw_removed_keeps_the_up_direction():
     q = rng.normal(size=(50, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     c = remove_yaw(q)
-    from stages.objects.drop import quat_to_matrix
     R0, R1 = quat_to_matrix(q), quat_to_matrix(c)
     assert np.allclose(R0[:, 2, :], R1[:, 2, :], atol=1e-9)      # same object-frame up vector
     assert np.allclose(remove_yaw(c), c, atol=1e-9)               # idempotent
