@@ -14,9 +14,9 @@ This module is also the test pipeline: workers import its stage by module path (
 
 from __future__ import annotations
 
-import json
 import os
 import signal
+import subprocess
 import sys
 import time
 from collections import Counter, defaultdict
@@ -28,7 +28,7 @@ from toy.harness import TESTS_DIR, last_run
 from toy.pipeline import MergeParams, SourceParams, merge_stage, source_stage
 
 from artifacts.store import Store
-from workflow.executors import ProcessExecutor, gpu_assignment, ray_task_options, visible_gpus
+from workflow.executors import ProcessExecutor, SerialExecutor, gpu_assignment, ray_task_options, visible_gpus
 from workflow.graph import Graph
 from workflow.stage import Stage
 
@@ -41,7 +41,7 @@ class SpecialistParams:
     """Gradient steps, one checkpoint each."""
     lr: float = 0.2
     """Step size."""
-    sleep_s: float = 0.05
+    sleep_s: float = 0.2
     """Pause per step (s), so partitions overlap."""
 
 
@@ -90,7 +90,7 @@ class RetryConfig:
     """The per-partition specialists."""
     merge: MergeParams = field(default_factory=MergeParams)
     """The fan-in."""
-    partitions: int = 3
+    partitions: int = 2
     """Specialists."""
 
 
@@ -105,7 +105,7 @@ def build(cfg: RetryConfig, g) -> None:
 
 def _config(tmp_path: Path) -> Path:
     path = tmp_path / "retry.toml"
-    path.write_text(f'pipeline = "{__name__}:build"\npartitions = 3\n')
+    path.write_text(f'pipeline = "{__name__}:build"\npartitions = 2\n')
     return path
 
 
@@ -122,13 +122,26 @@ def _keys_and_totals(store: Path) -> tuple[dict, dict]:
     return keys, totals
 
 
+def _run_in_process(store: Path, executor) -> tuple[dict, dict]:
+    """Keys and totals of every node after running the pipeline through `executor` here."""
+    g = Graph(Store(store), executor, out=lambda line: None)
+    try:
+        build(RetryConfig(), g)
+        g.flush()
+    finally:
+        executor.close()
+    assert {n.state for n in g.nodes} == {"computed"}, g.nodes
+    return {n.name: n.key for n in g.nodes}, {n.name: n.summary.get("total") for n in g.nodes}
+
+
 @pytest.fixture(scope="module")
 def serial_reference(tmp_path_factory) -> tuple[dict, dict]:
-    """Keys and totals of an undisturbed serial run."""
+    """Keys and totals of an undisturbed serial run (no kill switch in the environment)."""
+    assert "TOY_KILL_DIR" not in os.environ
     base = tmp_path_factory.mktemp("serial")
-    res = _cli(_env(base / "serial.log", None), "run", str(_config(base)), "--store", str(base / "store"))
-    assert res.returncode == 0, res.stdout + res.stderr
-    return _keys_and_totals(base / "store")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("TOY_EXEC_LOG", str(base / "serial.log"))
+        return _run_in_process(base / "store", SerialExecutor())
 
 
 def _check_resumed(log: Path, kill_dir: Path, steps: int = 8) -> dict[str, list[tuple[str, str]]]:
@@ -161,9 +174,7 @@ def _env(log: Path, kill_dir: Path | None, **extra: str) -> dict:
     return env
 
 
-def _cli(env: dict, *args: str):
-    import subprocess
-
+def _cli(env: dict, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "workflow.cli", *args], env=env, text=True,
                           capture_output=True, timeout=180)
 
@@ -186,36 +197,23 @@ def test_ray_task_options():
         assert opts["num_gpus"] == 0 and "max_calls" not in opts and opts["max_retries"] == 3
 
 
-def test_process_workers_each_get_one_gpu(tmp_path, monkeypatch):
-    """Two workers over a faked visible-GPU list ["7", "3"]: each worker sees exactly one of them,
-    set before the stage ran; the two workers see different ones."""
-    log = tmp_path / "exec.log"
-    monkeypatch.setenv("TOY_EXEC_LOG", str(log))
-    ex = ProcessExecutor(2, gpus=["7", "3"])
-    g = Graph(Store(tmp_path / "store"), ex, out=lambda s: None)
-    try:
-        src = g.node(source_stage, SourceParams(), label="source")
-        for k in range(4):
-            g.node(specialist_stage, SpecialistParams(steps=1, sleep_s=1.0), label="gigsl1.specialist",
-                   partition=k, inputs={"source": src})
-        g.flush()
-    finally:
-        ex.close()
-    seen = {(pid, w.split("cvd=")[1]) for _n, pid, w in _lines(log) if w.startswith("start")}
-    assert sorted(gpu for _pid, gpu in seen) == ["3", "7"], seen  # two workers, one GPU each
-
-
 # ---- a worker killed mid-run
 
-def test_process_executor_retries_a_dead_worker_and_resumes(tmp_path, serial_reference):
-    store, log, kill_dir = tmp_path / "process", tmp_path / "process.log", tmp_path / "kill"
+def test_process_executor_pins_gpus_retries_a_dead_worker_and_resumes(tmp_path, monkeypatch, serial_reference):
+    """Two workers over a faked visible-GPU list ["7", "3"] get one GPU each (in the replacement
+    pool too); partition 1's worker dies, the pool is replaced, everything unfinished resumes."""
+    log, kill_dir = tmp_path / "process.log", tmp_path / "kill"
     kill_dir.mkdir()
-    res = _cli(_env(log, kill_dir), "run", str(_config(tmp_path)), "--store", str(store),
-               "--executor", "process", "--jobs", "2")
-    assert res.returncode == 0, res.stdout + res.stderr
-    assert "a worker process died" in res.stderr and "resuming: checkpoint step 4" in res.stdout
+    monkeypatch.setenv("TOY_EXEC_LOG", str(log))
+    monkeypatch.setenv("TOY_KILL_DIR", str(kill_dir))
+    ex = ProcessExecutor(2, gpus=["7", "3"])
+    assert _run_in_process(tmp_path / "store", ex) == serial_reference
+    assert ex.restarts == 1
     _check_resumed(log, kill_dir)
-    assert _keys_and_totals(store) == serial_reference
+    starts = [(pid, w.split("cvd=")[1]) for _n, pid, w in _lines(log) if w.startswith("start")]
+    gpu_of = dict(starts)
+    assert all(gpu_of[pid] == gpu for pid, gpu in starts)  # one GPU per worker, for good
+    assert set(gpu_of.values()) == {"3", "7"}, starts  # the pool's two workers got different GPUs
 
 
 @pytest.fixture(scope="module")
@@ -225,19 +223,13 @@ def ray_cluster(tmp_path_factory):
     ray = pytest.importorskip("ray")
     base = tmp_path_factory.mktemp("ray")
     (base / "kill").mkdir()
-    saved = {k: os.environ.get(k) for k in ("TOY_EXEC_LOG", "TOY_KILL_DIR")}
-    os.environ.update(TOY_EXEC_LOG=str(base / "ray.log"), TOY_KILL_DIR=str(base / "kill"))
-    try:
+    with pytest.MonkeyPatch.context() as mp:  # the raylet, and so every worker, inherits these;
+        mp.setenv("TOY_EXEC_LOG", str(base / "ray.log"))  # what ray.init sets (RAY_AUTH_MODE,
+        mp.setenv("TOY_KILL_DIR", str(base / "kill"))     # which the CLI needs to join) stays
         ctx = ray.init(num_cpus=2, num_gpus=2, include_dashboard=False, logging_level="WARNING",
                        runtime_env={"env_vars": {"PYTHONPATH": str(TESTS_DIR)}})
-        yield base, ctx.address_info["gcs_address"]
-    finally:
-        ray.shutdown()
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    yield base, ctx.address_info["gcs_address"]
+    ray.shutdown()
 
 
 def test_ray_retries_a_killed_specialist_and_resumes(tmp_path, ray_cluster, serial_reference):
@@ -248,10 +240,11 @@ def test_ray_retries_a_killed_specialist_and_resumes(tmp_path, ray_cluster, seri
     assert res.returncode == 0, res.stdout + res.stderr
     assert "resuming: checkpoint step 4" in res.stdout
     by_name = _check_resumed(log, kill_dir)
-    assert _keys_and_totals(store) == serial_reference
+    keys, totals = _keys_and_totals(store)
+    assert (keys, totals) == serial_reference
     # num_gpus=1: each specialist attempt saw one of the cluster's two GPUs;
     # max_calls=1: every attempt ran in a process of its own
     attempts = [(pid, w) for n, e in by_name.items() if n.startswith("gigsl1.specialist") for pid, w in e
                 if w.startswith("start")]
-    assert len(attempts) == 4 and {w.split("cvd=")[1] for _p, w in attempts} <= {"0", "1"}, attempts
-    assert len({pid for pid, _w in attempts}) == 4, attempts
+    assert len(attempts) == 3 and {w.split("cvd=")[1] for _p, w in attempts} <= {"0", "1"}, attempts
+    assert len({pid for pid, _w in attempts}) == 3, attempts
