@@ -14,7 +14,7 @@ from sim.constants import OBJECT_DENSITY
 from stages.objects.artifact import SPLITS, record, write_dataset
 from stages.objects.decompose import CoacdParams
 from stages.objects.importer import category_of, folder_hash, import_file, mesh_files
-from stages.objects.procedural import _category_key, generate, plan
+from stages.objects.procedural import generate, plan, stable_seed
 from workflow.stage import Stage
 
 PAPER_SCALES = (0.06, 0.08, 0.10, 0.12, 0.15)
@@ -107,7 +107,7 @@ def _folder(p: DatasetParams, progress: Callable, cache_dir: Path | None) -> tup
     records, geoms, skipped, repaired = [], [], [], []
     for path, split in zip(progress(files, desc="dataset: importing meshes"), splits):
         rel = path.relative_to(folder).as_posix()
-        rng = np.random.default_rng([p.seed, _category_key(rel)])
+        rng = np.random.default_rng([p.seed, stable_seed(rel)])
         scales = sorted(float(s) for s in rng.choice(p.scales, size=p.scales_per_mesh, replace=False, p=w))
         cat = category_of(path, folder)
         stem = Path(rel).with_suffix("").as_posix().replace("/", "-")
@@ -126,10 +126,24 @@ def _folder(p: DatasetParams, progress: Callable, cache_dir: Path | None) -> tup
     return records, geoms, report
 
 
+def _check(p: DatasetParams) -> None:
+    bad = [f"{k}={getattr(p, k)} (must be >= 0)" for k in ("n_train", "n_test_seen", "n_test_unseen")
+           if getattr(p, k) < 0]
+    if p.density <= 0:
+        bad.append(f"density={p.density} (must be > 0 kg/m^3)")
+    if not p.scales or min(p.scales) <= 0 or max(p.scales) > 1.0:
+        bad.append(f"scales={list(p.scales)} (object radii in metres, in (0, 1])")
+    if not 0.0 <= p.folder_test_seen_fraction < 1.0:
+        bad.append(f"folder_test_seen_fraction={p.folder_test_seen_fraction} (must be in [0, 1))")
+    if bad:
+        raise ValueError("dataset params: " + "; ".join(bad))
+
+
 def build_dataset(params: DatasetParams, out_dir: Path, progress: Callable | None = None,
                   coacd_cache: Path | None = None) -> dict:
     """Generate or import the dataset into `out_dir`; returns the JSON summary."""
     progress = progress or (lambda it, desc=None: it)
+    _check(params)
     t0 = time.perf_counter()
     if params.source == "procedural":
         records, geoms, report = _procedural(params, progress)

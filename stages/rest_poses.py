@@ -136,6 +136,9 @@ def simulate_rest_poses(ds: Dataset, object_index: np.ndarray, quat: np.ndarray,
 def compute_rest_poses(ds: Dataset, p: RestPoseParams, device: str, progress: Callable | None = None) -> tuple[dict, dict]:
     """(arrays for rest_poses.npz, summary)."""
     progress = progress or (lambda x, desc=None: x)
+    if p.drops_per_object < 1 or p.max_worlds < 1 or p.settle_s <= 0 or p.check_s <= 0 or p.sim.dt <= 0:
+        raise ValueError(f"rest-pose params: drops_per_object ({p.drops_per_object}), max_worlds ({p.max_worlds}) "
+                         f"must be >= 1 and settle_s ({p.settle_s}), check_s ({p.check_s}), sim.dt ({p.sim.dt}) > 0")
     t0 = time.perf_counter()
     n = len(ds.objects)
     found: dict[int, list[np.ndarray]] = {i: [] for i in range(n)}

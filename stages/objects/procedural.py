@@ -28,7 +28,8 @@ class ObjectSpec:
         return f"{self.category}-{self.instance:04d}"
 
 
-def _category_key(name: str) -> int:
+def stable_seed(name: str) -> int:
+    """A 32-bit integer from a string, stable across runs and machines (unlike hash())."""
     return int.from_bytes(hashlib.sha256(name.encode()).digest()[:4], "little")
 
 
@@ -81,5 +82,5 @@ def plan(seed: int, sizes: dict[str, int], categories, unseen, scales, scale_wei
 
 def generate(spec: ObjectSpec, density: float) -> ObjectGeometry:
     """Build one object: its own random stream is (seed, category, instance)."""
-    rng = np.random.default_rng([spec.seed, _category_key(spec.category), spec.instance])
+    rng = np.random.default_rng([spec.seed, stable_seed(spec.category), spec.instance])
     return from_parts(FAMILIES[spec.category](rng), spec.scale, density, spec.name)
