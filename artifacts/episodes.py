@@ -29,7 +29,8 @@ class EpisodeError(ValueError):
 class Episode:
     """One recorded episode of one world.
 
-    Poses are `[px, py, pz, qx, qy, qz, qw]` in metres, world frame, z up.
+    Poses are `[px, py, pz, qx, qy, qz, qw]` in metres, world frame, z up; the cloud is in the
+    table frame.
     """
 
     body_q: np.ndarray
@@ -43,7 +44,8 @@ class Episode:
     bodies: list[dict]
     """`GraspEnv.describe_bodies(world)`: per body its name and collision shapes (local frames)."""
     cloud: np.ndarray | None = None
-    """(T, N, 3) float16 scene point cloud per step, or None."""
+    """(T, N, 3) float16 scene point cloud per step in the table frame (the observation's: origin
+    at `sim.constants.TABLE_CENTRE`), or None."""
     cloud_label: np.ndarray | None = None
     """(T, N) int8 point labels (0 hand, 1 object), or None."""
 

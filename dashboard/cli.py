@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_store_arg(p)
     p.add_argument("key", metavar="KEY", help="evaluation artifact key (a unique prefix is enough)")
     p.add_argument("--episode", metavar="NAME", default=None,
-                   help="episode name (default: the first; `workflow show KEY` lists them)")
+                   help="episode name, as in the artifact's episodes/<name>.npz (default: the first)")
     p.add_argument("-o", "--output", type=Path, default=None, metavar="FILE",
                    help="output file (default: <key[:12]>-<episode>.rrd)")
     p.set_defaults(func=_export_rrd)

@@ -18,6 +18,7 @@ from artifacts.episodes import Episode, EpisodeError, list_episodes, read_episod
 from dashboard import markdown as md
 from dashboard.store_view import StoreView
 from dashboard.widgets import NONE, ArtifactPicker, locked, set_options
+from sim.constants import TABLE_CENTRE
 
 ROOT = "/replay"
 HAND_COLOUR = (110, 140, 200)
@@ -116,7 +117,8 @@ class ReplayTab:
         if ep.cloud is not None:
             self.cloud = scene.add_point_cloud(
                 f"{ROOT}/cloud", points=ep.cloud[0].astype(np.float32),
-                colors=CLOUD_COLOURS[np.clip(ep.cloud_label[0], 0, 1)], point_size=0.004)
+                colors=CLOUD_COLOURS[np.clip(ep.cloud_label[0], 0, 1)], point_size=0.004,
+                position=TABLE_CENTRE)  # the cloud is in the table frame
         self.episode = ep
         self.frame.max = max(1, ep.num_steps - 1)
         self.frame.value = 0

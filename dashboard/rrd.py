@@ -9,6 +9,7 @@ import numpy as np
 
 from artifacts.episodes import Episode
 from dashboard.replay_tab import CLOUD_COLOURS, HAND_COLOUR, OBJECT_COLOUR, shape_mesh
+from sim.constants import TABLE_CENTRE
 
 TIMELINE = "step"
 
@@ -46,6 +47,7 @@ def export_episode(episode: Episode, path: Path, recording: str = "dexforge-epis
             rec.log(entity, rr.Mesh3D(vertex_positions=mesh.vertices.astype(np.float32),
                                       triangle_indices=mesh.faces.astype(np.uint32),
                                       albedo_factor=[c / 255 for c in colour]), static=True)
+    rec.log("world/table", rr.Transform3D(translation=TABLE_CENTRE), static=True)  # cloud frame
     rec.log("world/goal", rr.Points3D([episode.goal], radii=0.015, colors=[(220, 30, 30)]),
             static=True)
     for t in range(episode.num_steps):
@@ -56,7 +58,7 @@ def export_episode(episode: Episode, path: Path, recording: str = "dexforge-epis
                     rr.Transform3D(translation=q[:3], quaternion=rr.Quaternion(xyzw=q[3:])))
         if episode.cloud is not None:
             labels = np.clip(episode.cloud_label[t], 0, 1)
-            rec.log("world/cloud", rr.Points3D(episode.cloud[t].astype(np.float32),
+            rec.log("world/table/cloud", rr.Points3D(episode.cloud[t].astype(np.float32),
                                                colors=CLOUD_COLOURS[labels], radii=0.002))
         rec.log("metrics/success", rr.Scalars(float(episode.success[t])))
         rec.log("metrics/object_goal_distance",

@@ -12,6 +12,7 @@ from artifacts.episodes import Episode, write_episode
 from artifacts.metrics import MetricsWriter
 from artifacts.runs import RunRecord, now_iso
 from artifacts.store import Store
+from sim.constants import TABLE_TOP_Z
 
 
 def key_of(name: str) -> str:
@@ -108,7 +109,8 @@ def demo_episode(steps: int = 40) -> Episode:
         body_q[:, 1 + i, :3] = obj + [-0.03 + 0.02 * i, 0.03, 0.02]
     body_q[:, 5, :3] = obj
     rng = np.random.default_rng(0)
-    cloud = (obj[:, None, :] + 0.02 * rng.normal(size=(steps, 256, 3))).astype(np.float16)
+    table_frame = obj - np.array([0.0, 0.0, TABLE_TOP_Z], dtype=np.float32)
+    cloud = (table_frame[:, None, :] + 0.02 * rng.normal(size=(steps, 256, 3))).astype(np.float16)
     return Episode(body_q=body_q, success=t > 0.8, object_pos=obj,
                    goal=np.array([0.0, 0.0, 0.9], dtype=np.float32), bodies=bodies,
                    cloud=cloud, cloud_label=np.ones((steps, 256), dtype=np.int8))

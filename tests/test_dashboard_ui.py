@@ -15,6 +15,7 @@ from dashboard.app import Dashboard
 from dashboard.browser import Browser, find_chromium
 from dashboard.screenshots import free_port, open_dashboard, select_tab
 from dashboard_testing import StoreBuilder, build_demo_store, curve, key_of
+from sim.constants import TABLE_CENTRE
 from workflow.cli import main as workflow_main
 
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
@@ -108,6 +109,8 @@ def test_replay_moves_the_object_and_exports_rrd(session, tmp_path):
         replay.frame.value = replay.episode.num_steps - 1
         end = replay.object_position().copy()
     assert end[2] - start[2] > 0.25  # the recorded lift (0.3 m)
+    np.testing.assert_allclose(replay.cloud.position, TABLE_CENTRE)  # the cloud is in the table frame
+    np.testing.assert_allclose(replay.cloud.points.mean(0) + TABLE_CENTRE, end, atol=0.01)
     browser.wait_for("document.body.innerText.includes('Frame 39 / 39')")
     time.sleep(1.0)
     browser.screenshot(ARTIFACTS / "dashboard-replay.png")
@@ -121,7 +124,7 @@ def test_replay_moves_the_object_and_exports_rrd(session, tmp_path):
     assert [r.recording_id for r in reader.recordings()] == [f"{keys['eval'][:12]}-task0"]
     summary = str(reader.store().summary())
     assert "/world/bodies/05_object rows=40" in summary and "Transform3D:translation" in summary
-    assert "/world/cloud rows=40" in summary
+    assert "/world/table/cloud rows=40" in summary
 
 
 def test_export_rrd_names_the_missing_episode(session, capsys):
