@@ -115,9 +115,10 @@ def test_ppo_continues_from_distilled_checkpoint(distilled, tmp_path):
     assert mean(runs["distilled"]) > mean(history[-10:]) - 1.0, (mean(history[-10:]), runs["distilled"])
 
 
-def test_plain_dagger_leaves_the_critic_alone():
-    env, _, _, dagger, history = distil("dagger", iterations=3)
+@pytest.mark.parametrize("mode", ["dagger", "bc_value"])
+def test_ablation_modes(mode):
+    env, _, _, dagger, history = distil(mode, iterations=4)
     fresh = student_for(env, 0)
-    for (k, p), q in zip(dagger.student.critic.state_dict().items(), fresh.critic.state_dict().values()):
-        assert torch.equal(p, q), k
+    same = [torch.equal(p, q) for p, q in zip(dagger.student.critic.parameters(), fresh.critic.parameters())]
+    assert all(same) if mode == "dagger" else not any(same)  # plain DAgger leaves the critic alone
     assert history[-1]["loss/action"] < history[0]["loss/action"]
