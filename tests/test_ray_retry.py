@@ -28,7 +28,8 @@ from toy.harness import TESTS_DIR, last_run
 from toy.pipeline import MergeParams, SourceParams, merge_stage, source_stage
 
 from artifacts.store import Store
-from workflow.executors import ProcessExecutor, SerialExecutor, gpu_assignment, ray_task_options, visible_gpus
+from workflow.executors import (ProcessExecutor, SerialExecutor, cpus_per_gpu, gpu_assignment, ray_task_options,
+                                visible_gpus)
 from workflow.graph import Graph
 from workflow.stage import Stage
 
@@ -191,15 +192,23 @@ def test_gpu_assignment_round_robin_over_visible_ids():
 
 
 def test_ray_task_options():
-    gpu = ray_task_options(True, cluster_gpus=4)
-    assert gpu["num_gpus"] == 1 and gpu["max_calls"] == 1 and gpu["max_retries"] == 3
+    gpu = ray_task_options(True, cluster_gpus=4, cpus_per_gpu=8)
+    assert gpu["num_gpus"] == 1 and gpu["num_cpus"] == 8 and gpu["max_calls"] == 1 and gpu["max_retries"] == 3
     for opts in (ray_task_options(True, cluster_gpus=0), ray_task_options(False, cluster_gpus=4)):
-        assert opts["num_gpus"] == 0 and "max_calls" not in opts and opts["max_retries"] == 3
+        assert opts["num_gpus"] == 0 and opts["num_cpus"] == 1 and "max_calls" not in opts
+        assert opts["max_retries"] == 3
+    def node(cpu: int, gpu: int, alive: bool = True) -> dict:  # a `ray.nodes()` entry
+        return {"Alive": alive, "Resources": {"CPU": cpu, **({"GPU": gpu} if gpu else {})}}
+
+    assert cpus_per_gpu([node(64, 0), node(32, 4), node(16, 1)]) == 8  # fits the tightest GPU node
+    assert cpus_per_gpu([node(32, 4), node(2, 2, alive=False)]) == 8
+    assert cpus_per_gpu([node(1, 2)]) == 1 and cpus_per_gpu([node(8, 0)]) == 1
 
 
 # ---- a worker killed mid-run
 
-def test_process_executor_pins_gpus_retries_a_dead_worker_and_resumes(tmp_path, monkeypatch, serial_reference):
+def test_process_executor_pins_gpus_retries_a_dead_worker_and_resumes(tmp_path, monkeypatch,
+                                                                      serial_reference):
     """Two workers over a faked visible-GPU list ["7", "3"] get one GPU each (in the replacement
     pool too); partition 1's worker dies, the pool is replaced, everything unfinished resumes."""
     log, kill_dir = tmp_path / "process.log", tmp_path / "kill"

@@ -7,8 +7,9 @@
   imports torch or warp. A worker that dies (SIGKILL, OOM killer, segfault) breaks the whole pool;
   the executor then starts a fresh pool and resubmits every unfinished task, up to `max_retries`
   times per task.
-- `ray` (extra `dexforge[ray]`): each node a Ray task. Gpu stages request `num_gpus=1` when the
-  cluster has GPUs (0 otherwise) and run in a fresh worker process each (`max_calls=1`), so
+- `ray` (extra `dexforge[ray]`): each node a Ray task. Gpu stages request `num_gpus=1` (and
+  their GPU's share of the node's cores) when the cluster has GPUs, 0 otherwise, and run in a
+  fresh worker process each (`max_calls=1`), so
   Warp/CUDA state does not leak from one stage into the next. Ray reruns a task whose worker or
   node died up to `max_retries` times. Connects to the cluster in `RAY_ADDRESS` when set, else
   starts a local Ray.
@@ -146,15 +147,16 @@ class ProcessExecutor:
                 inner = pool.submit(execute, task)
         inner.add_done_callback(partial(self._done, task, outer, attempt, pool))
 
-    def _done(self, task: Task, outer: Future, attempt: int, pool: ProcessPoolExecutor, inner: Future) -> None:
+    def _done(self, task: Task, outer: Future, attempt: int, pool: ProcessPoolExecutor,
+              inner: Future) -> None:
         """Runs in the pool's management thread when `inner` settles."""
         if inner.cancelled():
             outer.cancel()
             return
         exc = inner.exception()
         if isinstance(exc, BrokenProcessPool) and attempt < self.max_retries and not self._closed:
-            log.warning("a worker process died while %s (%s) was unfinished; retrying it in a fresh "
-                        "pool (attempt %d of %d)", task.label, task.key[:10], attempt + 2, self.max_retries + 1)
+            log.warning("a worker process died while %s (%s) was unfinished; retrying it in a fresh pool "
+                        "(attempt %d of %d)", task.label, task.key[:10], attempt + 2, self.max_retries + 1)
             with self._lock:
                 self._replace(pool)
             self._attempt(task, outer, attempt + 1)
@@ -171,12 +173,22 @@ class ProcessExecutor:
             pool.shutdown(wait=True)
 
 
-def ray_task_options(gpu: bool, cluster_gpus: float, max_retries: int = MAX_RETRIES) -> dict:
-    """`ray.remote` options of a task: a gpu stage on a cluster with GPUs gets one GPU and a fresh
-    worker (`max_calls=1`); anything else one CPU in a reused worker. Retried on worker death."""
+def ray_task_options(gpu: bool, cluster_gpus: float, cpus_per_gpu: int = 1,
+                     max_retries: int = MAX_RETRIES) -> dict:
+    """`ray.remote` options of a task: a gpu stage on a cluster with GPUs gets one GPU, its share
+    of the cores (`cpus_per_gpu`; Ray sets OMP_NUM_THREADS from it) and a fresh worker
+    (`max_calls=1`); anything else one CPU in a reused worker. Retried on worker death."""
     if gpu and cluster_gpus > 0:
-        return {"num_cpus": 1, "num_gpus": 1, "max_calls": 1, "max_retries": max_retries}
+        return {"num_cpus": cpus_per_gpu, "num_gpus": 1, "max_calls": 1, "max_retries": max_retries}
     return {"num_cpus": 1, "num_gpus": 0, "max_retries": max_retries}
+
+
+def cpus_per_gpu(nodes: list[dict]) -> int:
+    """The cores each GPU task may reserve so that every GPU of every node can be used:
+    the smallest CPU/GPU ratio over the live nodes with GPUs (`ray.nodes()` entries), at least 1."""
+    ratios = [n["Resources"].get("CPU", 0) / n["Resources"]["GPU"] for n in nodes
+              if n.get("Alive", True) and n.get("Resources", {}).get("GPU", 0) > 0]
+    return max(1, int(min(ratios))) if ratios else 1
 
 
 class RayExecutor:
@@ -203,7 +215,9 @@ class RayExecutor:
         resources = ray.cluster_resources()
         self.jobs = int(resources.get("CPU", 1))
         self.cluster_gpus = resources.get("GPU", 0)
-        self._remote = {gpu: ray.remote(**ray_task_options(gpu, self.cluster_gpus, max_retries))(execute)
+        self.cpus_per_gpu = cpus_per_gpu(ray.nodes())
+        self._remote = {gpu: ray.remote(**ray_task_options(gpu, self.cluster_gpus, self.cpus_per_gpu,
+                                                           max_retries))(execute)
                         for gpu in (False, True)}
 
     def submit(self, task: Task) -> Future:
@@ -227,4 +241,4 @@ def make_executor(name: str, jobs: int | None = None):
 
 
 __all__ = ["EXECUTORS", "Outcome", "ProcessExecutor", "RayExecutor", "SerialExecutor", "gpu_assignment",
-           "make_executor", "ray_task_options", "visible_gpus"]
+           "cpus_per_gpu", "make_executor", "ray_task_options", "visible_gpus"]
