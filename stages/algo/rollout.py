@@ -34,6 +34,10 @@ class Rollout:
     (DAgger), values, rewards (timeout-bootstrapped), dones."""
 
     def __init__(self, T: int, obs: Obs, groups: list[str], num_actions: int, device):
+        missing = [g for g in groups if g not in obs]
+        if missing:
+            raise KeyError(f"the policy reads observation groups {missing} the environment does not give "
+                           f"(it gives {sorted(obs)}); fix ActorCriticConfig.actor_obs/critic_obs")
         W = next(iter(obs.values())).shape[0]
         self.obs = {g: torch.zeros((T, *obs[g].shape), dtype=obs[g].dtype, device=device) for g in groups}
         z = lambda *s: torch.zeros((T, W, *s), device=device)
