@@ -1,8 +1,12 @@
 """The batched tabletop grasping environment on Newton/Warp.
 
-`from sim import GraspEnv, EnvConfig` imports lazily, so `sim.constants` stays light for users that
-need only the scene constants.
+`from sim import GraspEnv, EnvConfig, ObjectSet, TaskTable, load_object_set` resolves lazily, so
+`sim.constants` does not pull in Newton.
 """
+
+import warp as wp
+
+wp.config.log_level = wp.LOG_WARNING  # else Warp prints a line for every kernel module it loads
 
 __all__ = ["GraspEnv", "EnvConfig", "ObjectSet", "TaskTable", "load_object_set"]
 

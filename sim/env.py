@@ -18,7 +18,7 @@ from newton.sensors import SensorContact
 from newton.solvers import SolverMuJoCo
 
 from sim.constants import CONTROL_DT, EPISODE_LENGTH, GOAL_HEIGHT, TABLE_TOP_Z
-from sim.hand import DriveConfig
+from sim.hand import DriveConfig, MJCFHand
 from sim.objects import ObjectSet, TaskTable
 from sim.observations import object_obs, points_on_bodies, robot_obs
 from sim.reward import RewardConfig, reward_terms, total_reward
@@ -64,6 +64,8 @@ class EnvConfig:
     """Start the first episodes at random progress (the reference's random_time) to spread resets."""
     seed: int = 0
     """Task sampling seed."""
+    hand: MJCFHand | None = None
+    """A user MJCF hand with its actuator mapping; None = the built-in Shadow-kinematics hand."""
     drive: DriveConfig = field(default_factory=DriveConfig)
     """Hand servo gains."""
     contact: ContactConfig = field(default_factory=ContactConfig)
@@ -136,7 +138,7 @@ class GraspEnv:
     # ---------------------------------------------------------------- construction
     def _build(self):
         c = self.cfg
-        sc = self.scene = build_scene(self.objects, self.num_worlds, c.drive, c.contact, self.wp_device)
+        sc = self.scene = build_scene(self.objects, self.num_worlds, c.drive, c.contact, self.wp_device, c.hand)
         m = self.model = sc.model
         self.solver = SolverMuJoCo(m, solver="newton", integrator="implicitfast", cone="elliptic", impratio=c.impratio,
                                    iterations=c.solver_iterations, ls_iterations=c.ls_iterations, njmax=c.njmax,

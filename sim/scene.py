@@ -13,7 +13,7 @@ from newton import ModelBuilder
 from newton.solvers import SolverMuJoCo
 
 from sim.constants import HAND_ROOT_HEIGHT, TABLE_HALF_EXTENTS, TABLE_TOP_Z
-from sim.hand import HAND_DENSITY, PALM_POINT, DriveConfig, HandLayout, build_hand
+from sim.hand import HAND_DENSITY, PALM_POINT, DriveConfig, HandLayout, MJCFHand, build_hand, build_mjcf_hand
 from sim.objects import ObjectAsset, ObjectSet
 
 
@@ -61,15 +61,18 @@ def _variant(obj: ObjectAsset, cfg: ModelBuilder.ShapeConfig, condim: int) -> Mo
     return vb
 
 
-def build_scene(objects: ObjectSet, num_worlds: int, drive: DriveConfig, contact: ContactConfig, device) -> Scene:
-    """Finalize the model for `num_worlds` worlds on `device`; every world starts with object 0."""
+def build_scene(objects: ObjectSet, num_worlds: int, drive: DriveConfig, contact: ContactConfig, device,
+                hand: MJCFHand | None = None) -> Scene:
+    """Finalize the model for `num_worlds` worlds on `device`; every world starts with object 0.
+    `hand` replaces the built-in hand by a user MJCF hand."""
     proto = ModelBuilder()
     SolverMuJoCo.register_custom_attributes(proto)
     hand_cfg = ModelBuilder.ShapeConfig(mu=drive.friction, mu_torsional=contact.torsional_friction,
                                         collision_group=-1, margin=contact.margin, gap=contact.gap, density=HAND_DENSITY)
     obj_cfg = ModelBuilder.ShapeConfig(mu=contact.object_friction, mu_torsional=contact.torsional_friction,
                                        collision_group=1, margin=contact.margin, gap=contact.gap)
-    layout = build_hand(proto, wp.transform(HAND_ROOT_POSITION, wp.quat_identity()), drive, hand_cfg)
+    root = wp.transform(HAND_ROOT_POSITION, wp.quat_identity())
+    layout = build_hand(proto, root, drive, hand_cfg) if hand is None else build_mjcf_hand(proto, hand, root, drive, hand_cfg)
     hx, hy, hz = TABLE_HALF_EXTENTS
     proto.add_shape_box(-1, xform=wp.transform((0.0, 0.0, TABLE_TOP_Z - hz), wp.quat_identity()), hx=hx, hy=hy, hz=hz,
                         cfg=ModelBuilder.ShapeConfig(mu=contact.object_friction, collision_group=1, gap=contact.gap),
