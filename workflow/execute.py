@@ -10,6 +10,7 @@ from __future__ import annotations
 import importlib
 import json
 import logging
+import math
 import shutil
 import socket
 import sys
@@ -26,6 +27,17 @@ from artifacts.store import Store
 from workflow.stage import Stage, StageContext
 
 RESERVED = (MANIFEST, SUMMARY, METRICS, METRICS_SUMMARY)
+
+
+def json_safe(value: Any) -> Any:
+    """The summary with NaN/inf floats (e.g. a success rate before any episode ended) as null."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value
 
 
 @dataclass
@@ -127,7 +139,7 @@ def _compute(store: Store, task: Task) -> Outcome:
         summary = {} if summary is None else summary
         if not isinstance(summary, dict):
             raise TypeError(f"run() must return a dict (the summary), got {type(summary).__name__}")
-        summary_text = json.dumps(summary, indent=1, sort_keys=True, allow_nan=False)
+        summary_text = json.dumps(json_safe(summary), indent=1, sort_keys=True, allow_nan=False)
         clash = [n for n in RESERVED if (staging / n).exists()]
         if clash:
             raise ValueError(f"the stage wrote reserved file name(s) {clash} into ctx.out_dir")

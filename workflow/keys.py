@@ -81,7 +81,7 @@ def key_components(stage, params: Any, partition: str | None, inputs: dict[str, 
         "partition": partition,
         "code_version": str(stage.code_version),
         "sources_hash": sha256_text(canonical_json(source_hashes)),
-        "params": params_dict(params),
+        "params": json.loads(canonical_json(params_dict(params))),  # tuples as lists, as recorded
         "inputs": {k: sorted(v) if isinstance(v, list) else v for k, v in inputs.items()},
         "versions": package_versions(),
     }
