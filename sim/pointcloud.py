@@ -90,8 +90,21 @@ def _ray_box(o: wp.vec3, d: wp.vec3, he: wp.vec3) -> float:
 
 
 @wp.kernel
+def _shape_frames(body_q: wp.array(dtype=wp.transform), bodies_per_world: int, shape_body: wp.array(dtype=int),
+                  shape_xform: wp.array(dtype=wp.transform),
+                  # outputs
+                  inv_xform: wp.array(dtype=wp.transform, ndim=2), centre: wp.array(dtype=wp.vec3, ndim=2)):
+    """World-to-shape transforms and world centres of the hand shapes, per (world, shape)."""
+    w, s = wp.tid()
+    xf = body_q[w * bodies_per_world + shape_body[s]] * shape_xform[s]
+    inv_xform[w, s] = wp.transform_inverse(xf)
+    centre[w, s] = wp.transform_get_translation(xf)
+
+
+@wp.kernel
 def _cast(body_q: wp.array(dtype=wp.transform), bodies_per_world: int, object_body: int,
-          shape_body: wp.array(dtype=int), shape_xform: wp.array(dtype=wp.transform), shape_kind: wp.array(dtype=int),
+          inv_xform: wp.array(dtype=wp.transform, ndim=2), centre_ws: wp.array(dtype=wp.vec3, ndim=2),
+          shape_radius: wp.array(dtype=float), shape_kind: wp.array(dtype=int),
           shape_size: wp.array(dtype=wp.vec3), world_object: wp.array(dtype=wp.int32), mesh_ids: wp.array(dtype=wp.uint64),
           roi_radius: wp.array(dtype=float),
           eyes: wp.array(dtype=wp.vec3), table_top: float, table_half: wp.vec2, crop_z: float, res: int,
@@ -122,10 +135,14 @@ def _cast(body_q: wp.array(dtype=wp.transform), bodies_per_world: int, object_bo
         p = eye + t * d
         if t > 0.0 and wp.abs(p[0]) <= table_half[0] and wp.abs(p[1]) <= table_half[1]:
             best = t
-    # hand shapes
-    for s in range(shape_body.shape[0]):
-        xf = body_q[base + shape_body[s]] * shape_xform[s]
-        inv = wp.transform_inverse(xf)
+    # hand shapes: bounding-sphere cull, then the exact test in the shape frame
+    for s in range(shape_kind.shape[0]):
+        oc = centre_ws[w, s] - eye
+        tca = wp.dot(oc, d)
+        rad = shape_radius[s]
+        if tca + rad < 0.0 or tca - rad > best or wp.dot(oc, oc) - tca * tca > rad * rad:
+            continue
+        inv = inv_xform[w, s]
         lo = wp.transform_point(inv, eye)
         ld = wp.transform_vector(inv, d)
         sz = shape_size[s]
@@ -170,6 +187,10 @@ class SceneCloud:
             self.shape_xform = wp.array(m.shape_transform.numpy()[hand], dtype=wp.transform)
             self.shape_kind = wp.array(kinds, dtype=int)
             self.shape_size = wp.array(scale.astype(np.float32), dtype=wp.vec3)
+            radius = np.where(kinds == 0, scale[:, 0] + scale[:, 1], np.linalg.norm(scale[:, :3], axis=1))
+            self.shape_radius = wp.array(radius.astype(np.float32), dtype=float)
+            self.inv_xform = wp.zeros((env.num_worlds, len(hand)), dtype=wp.transform)
+            self.centre = wp.zeros((env.num_worlds, len(hand)), dtype=wp.vec3)
             self.meshes = [wp.Mesh(points=wp.array(o.visual[0], dtype=wp.vec3), indices=wp.array(o.visual[1].reshape(-1), dtype=int))
                            for o in env.objects.objects]
             centre = np.array([0.0, 0.0, TABLE_TOP_Z])
@@ -193,9 +214,11 @@ class SceneCloud:
         self.world_object.copy_(env.task_object[env.task_id])
         hx, hy, _ = TABLE_HALF_EXTENTS
         res = self.cfg.resolution
+        body_q, B = env.states[0].body_q, env.scene.bodies_per_world
+        wp.launch(_shape_frames, dim=self.inv_xform.shape, device=env.wp_device,
+                  inputs=[body_q, B, self.shape_body, self.shape_xform], outputs=[self.inv_xform, self.centre])
         wp.launch(_cast, dim=(env.num_worlds, len(CAMERA_EYES), res * res), device=env.wp_device,
-                  inputs=[env.states[0].body_q, env.scene.bodies_per_world, env.scene.object_body, self.shape_body,
-                          self.shape_xform, self.shape_kind, self.shape_size, self._wp[0], self.mesh_table, self.radius_table, self.eyes,
+                  inputs=[body_q, B, env.scene.object_body, self.inv_xform, self.centre, self.shape_radius, self.shape_kind, self.shape_size, self._wp[0], self.mesh_table, self.radius_table, self.eyes,
                           TABLE_TOP_Z, wp.vec2(hx, hy), self.cfg.crop_min_z, res],
                   outputs=[self._wp[1], self._wp[2]])
         return self.points, self.labels
