@@ -123,3 +123,22 @@ def test_a_good_mesh_passes():
     box = trimesh.creation.box((0.05, 0.05, 0.05))
     v, f = validate_mesh("box", box.vertices, box.faces)
     assert v.dtype == np.float32 and f.shape == (12, 3)
+
+
+def test_nonfinite_world_is_reset_and_counted_without_touching_the_others():
+    objs = _objects()
+    env = _env(objs, TaskTable.upright(objs))
+    env.set_task_weights([0.0, 1.0, 0.0])
+    env.reset()
+    assert (env.task_id == 1).all()                         # tasks drawn by the weights
+    for _ in range(3):
+        env.step(torch.zeros(3, 24))
+    env.joint_qd[1, 7] = float("nan")                       # world 1 blows up
+    _, reward, done, info = env.step(torch.zeros(3, 24))
+    assert int(info["nonfinite_resets"]) == 1 and done.tolist() == [False, True, False]
+    assert torch.isfinite(env.joint_q).all() and torch.isfinite(reward).all()
+    hand = env.scene.hand.coord_count
+    assert torch.equal(env.joint_q[1, :hand], env.default_q[:hand])       # world 1 restarted its task
+    assert not torch.equal(env.joint_q[0, :hand], env.default_q[:hand])   # the others stepped on
+    assert int(env.progress[1]) == 4                                      # its episode clock kept running
+    assert not bool(info["contact_overflow"])
