@@ -36,8 +36,8 @@ class EnvParams:
     """Episode length (Meta-World: 500)."""
     num_workers: int = 0
     """Subprocesses stepping the worlds (0: in the stage's process)."""
-    reward_scale: float = 0.1
-    """Multiplies Meta-World's reward (in [0, 10] per step)."""
+    reward_scale: float = 0.01
+    """Multiplies Meta-World's reward (in [0, 10] per step), keeping the critic's targets O(1-10)."""
     eval_episodes: int = 1
     """Evaluation episodes per world after training (envs_per_task of them per task)."""
     torch_threads: int = 1
@@ -50,6 +50,10 @@ class PolicyParams:
     """Actor and critic MLP widths."""
     init_std: float = 0.6
     """Initial action std."""
+    normalize_obs: bool = False
+    """Running mean/std input normalisation. Off: Meta-World's observations are metres, unit
+    quaternions and gripper openings already near [-1, 1], and its near-constant entries (absent
+    objects, resting parts) would be blown up to +-5 noise by a variance-floored normaliser."""
 
 
 @dataclass
@@ -61,7 +65,8 @@ class TrainParams:
     env_steps: int = 100_000
     """Training budget in env steps (rounded up to whole iterations)."""
     env: EnvParams = field(default_factory=EnvParams)
-    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(num_steps=50, gamma=0.99, num_minibatches=4))
+    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(num_steps=50, gamma=0.99, schedule="fixed"))
+    """PPO (fixed lr: the adaptive schedule swung between its bounds on Meta-World's small batches)."""
     policy: PolicyParams = field(default_factory=PolicyParams)
     """Network of a policy trained from scratch (no `init` input)."""
     checkpoint_every: int = 10
@@ -98,11 +103,11 @@ def _make_env(ctx, inputs, benchmark: str, tasks: list[int] | None, e: EnvParams
 
 
 def new_policy(benchmark: str, p: PolicyParams) -> ActorCritic:
-    """A fresh actor-critic reading `state` and `task_onehot`, with running input normalisation."""
+    """A fresh actor-critic reading `state` and `task_onehot`."""
     dims = {"state": 39, "task_onehot": NUM_TASKS[benchmark]}
     return ActorCritic(ActorCriticConfig(num_actions=4, obs_dims=dims, actor_obs=["state", "task_onehot"],
                                          actor_hidden=p.hidden, critic_hidden=p.hidden, init_std=p.init_std,
-                                         normalize_obs=True))
+                                         normalize_obs=p.normalize_obs))
 
 
 @torch.no_grad()

@@ -23,7 +23,7 @@ from workflow.graph import Graph, Node
 
 
 def _specialist_default() -> TrainParams:
-    return TrainParams(env_steps=20_000, ppo=PPOConfig(num_steps=50, gamma=0.99, update_normalizer=False))
+    return TrainParams(env_steps=20_000, ppo=PPOConfig(num_steps=50, gamma=0.99, schedule="fixed", update_normalizer=False))
 
 
 @dataclass
