@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import argparse
 import time
+import warnings
 
 import torch
 
 from stages.algo.actor_critic import ActorCritic, ActorCriticConfig
 from stages.algo.kmeans import KMeansConfig, kmeans
+from stages.algo.learner import tf32_matmuls
 from stages.algo.ppo import PPO, PPOConfig
 
 DIMS = {"robot": 177, "object": 18, "geometry": 64}
@@ -52,13 +54,14 @@ def sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def bench_ppo(device: str, worlds: int, iterations: int) -> dict:
+def bench_ppo(device: str, worlds: int, iterations: int, tf32: bool = True) -> dict:
     torch.manual_seed(0)
     env = SyntheticGraspEnv(worlds, device)
     ac = ActorCritic(ActorCriticConfig(obs_dims=DIMS, normalize_obs=True))  # paper sizes
-    ppo = PPO(ac, PPOConfig(), device)
+    ppo = PPO(ac, PPOConfig(tf32=tf32), device)
     ppo.learn(env, 1)  # warm-up
     sync(device)
+    syncs = count_host_syncs(lambda: ppo.rollout(env)) if device.startswith("cuda") else 0
     rollout, update = [], []
     for _ in range(iterations):
         t0 = time.perf_counter()
@@ -66,15 +69,28 @@ def bench_ppo(device: str, worlds: int, iterations: int) -> dict:
         ppo.stats.read()
         sync(device)
         t1 = time.perf_counter()
-        ppo.update(buf, adv)
+        with tf32_matmuls(ppo.cfg.tf32):
+            ppo.update(buf, adv)
         sync(device)
         t2 = time.perf_counter()
         rollout.append(t1 - t0)
         update.append(t2 - t1)
     r, u = sorted(rollout)[len(rollout) // 2], sorted(update)[len(update) // 2]
     samples = worlds * ppo.cfg.num_steps
-    return {"rollout_s": r, "update_s": u, "samples": samples,
+    return {"rollout_s": r, "update_s": u, "samples": samples, "rollout_host_syncs": syncs,
             "update_samples_per_s": samples * ppo.cfg.num_epochs / u, "update_over_rollout": u / r}
+
+
+def count_host_syncs(fn) -> int:
+    """CUDA host synchronisations torch reports while fn runs (sync debug mode)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        torch.cuda.set_sync_debug_mode("warn")
+        try:
+            fn()
+        finally:
+            torch.cuda.set_sync_debug_mode(0)
+    return sum("synchroniz" in str(w.message) and "prototype" not in str(w.message) for w in caught)
 
 
 def bench_kmeans(device: str, n: int, d: int, k: int) -> dict:
@@ -101,18 +117,20 @@ def main() -> None:
     for device in args.devices:
         name = torch.cuda.get_device_name() if device.startswith("cuda") else f"cpu ({torch.get_num_threads()} threads)"
         worlds = args.worlds if device.startswith("cuda") else args.cpu_worlds
-        ppo = bench_ppo(device, worlds, args.iterations)
         km = bench_kmeans(device, args.kmeans_n, 64, 20)
-        rows.append((name, worlds, ppo, km))
+        for tf32 in ([False, True] if device.startswith("cuda") else [False]):
+            ppo = bench_ppo(device, worlds, args.iterations, tf32)
+            rows.append((name + (" tf32" if tf32 else ""), worlds, ppo, km))
     print(f"PPO: paper networks (actor/critic 1024-1024-512-512), obs {sum(DIMS.values())}, 8 steps x W worlds, "
           f"5 epochs x 4 minibatches; K-Means {args.kmeans_n} x 64, k = 20, 4 restarts")
     header = f"{'device':<28} {'worlds':>7} {'rollout s':>10} {'update s':>9} {'update/rollout':>15} " \
-             f"{'update samples/s':>17} {'kmeans s':>9} {'km iters':>8}"
+             f"{'update samples/s':>17} {'kmeans s':>9} {'km iters':>8} {'rollout syncs':>13}"
     print(header)
     print("-" * len(header))
     for name, worlds, ppo, km in rows:
         print(f"{name[:28]:<28} {worlds:>7} {ppo['rollout_s']:>10.4f} {ppo['update_s']:>9.4f} "
-              f"{ppo['update_over_rollout']:>15.2f} {ppo['update_samples_per_s']:>17,.0f} {km['seconds']:>9.2f} {km['n_iter']:>8}")
+              f"{ppo['update_over_rollout']:>15.2f} {ppo['update_samples_per_s']:>17,.0f} {km['seconds']:>9.2f} {km['n_iter']:>8} "
+              f"{ppo['rollout_host_syncs']:>13}")
 
 
 if __name__ == "__main__":

@@ -59,6 +59,8 @@ class DAggerConfig:
     """Std of Gaussian noise added to the student's mean action in rollouts (0: the mean, as the reference)."""
     update_normalizer: bool = True
     """Update the student's running obs statistics from rollouts (if it normalises)."""
+    tf32: bool = True
+    """Updates on CUDA use TF32 matmuls (fp32 accumulate; several times faster on the paper's networks)."""
     task_obs: str = "task_id"
     """Observation group holding each world's task index (W,) int."""
 

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import time
-from typing import Callable
+from contextlib import contextmanager
+from typing import Callable, Iterator
 
 import torch
 from torch import Tensor
@@ -13,6 +14,17 @@ from .rollout import EpisodeStats, Rollout
 from .vecenv import Obs, VecEnv
 
 Callback = Callable[[dict], None]
+
+
+@contextmanager
+def tf32_matmuls(enabled: bool) -> Iterator[None]:
+    """Let CUDA float32 matmuls use TF32 tensor cores inside the block (restored after)."""
+    before = torch.backends.cuda.matmul.allow_tf32
+    torch.backends.cuda.matmul.allow_tf32 = enabled
+    try:
+        yield
+    finally:
+        torch.backends.cuda.matmul.allow_tf32 = before
 
 
 class OnPolicyLearner:
@@ -54,7 +66,8 @@ class OnPolicyLearner:
             buf, targets = self.rollout(env)
             stats = self.stats.read()  # the rollout's only host sync
             t1 = time.perf_counter()
-            stats.update(self.update(buf, targets))
+            with tf32_matmuls(self.cfg.tf32):
+                stats.update(self.update(buf, targets))
             t2 = time.perf_counter()
             self.iteration += 1
             self.env_steps += self.cfg.num_steps * env.num_envs

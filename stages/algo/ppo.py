@@ -54,6 +54,8 @@ class PPOConfig:
     """Normalise advantages over each rollout."""
     update_normalizer: bool = True
     """Update the policy's running obs statistics from rollouts (if it normalises)."""
+    tf32: bool = True
+    """Updates on CUDA use TF32 matmuls (fp32 accumulate; several times faster on the paper's networks)."""
 
     def __post_init__(self):
         if self.schedule not in ("adaptive", "fixed"):
