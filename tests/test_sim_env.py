@@ -142,3 +142,28 @@ def test_nonfinite_world_is_reset_and_counted_without_touching_the_others():
     assert not torch.equal(env.joint_q[0, :hand], env.default_q[:hand])   # the others stepped on
     assert int(env.progress[1]) == 4                                      # its episode clock kept running
     assert not bool(info["contact_overflow"])
+
+
+def test_load_object_set_reads_the_dataset_artifact_layout(tmp_path):
+    import json
+
+    from sim.objects import load_object_set
+
+    box, ball = trimesh.creation.box((0.04, 0.05, 0.06)), trimesh.creation.icosphere(1, 0.03)
+    halves = [trimesh.creation.box((0.02, 0.05, 0.06)).apply_translation(d) for d in ((-0.01, 0, 0), (0.01, 0, 0))]
+    pack = lambda ms: {"vertices": np.concatenate([m.vertices for m in ms]).astype(np.float32),
+                       "faces": np.concatenate([m.faces for m in ms]).astype(np.int32),
+                       "vertex_offsets": np.cumsum([0] + [len(m.vertices) for m in ms]),
+                       "face_offsets": np.cumsum([0] + [len(m.faces) for m in ms])}
+    np.savez(tmp_path / "meshes.npz", **pack([box, ball]))
+    np.savez(tmp_path / "pieces.npz", **pack(halves + [ball]), piece_offsets=np.array([0, 2, 3]))
+    (tmp_path / "objects.json").write_text(json.dumps([
+        {"id": 0, "name": "box", "category": "box", "split": "train", "density": 400.0, "n_pieces": 2},
+        {"id": 1, "name": "ball", "category": "sphere", "split": "test_unseen", "density": 500.0, "n_pieces": 1}]))
+    objs = load_object_set(tmp_path)
+    assert [o.name for o in objs.objects] == ["box", "ball"] and [len(o.pieces) for o in objs.objects] == [2, 1]
+    assert objs.objects[0].density == 400.0 and objs.objects[1].split == "test_unseen"
+    assert np.allclose(objs.objects[0].visual[0], box.vertices)
+    (tmp_path / "pieces.npz").unlink()
+    with pytest.raises(FileNotFoundError, match="pieces.npz"):
+        load_object_set(tmp_path)
