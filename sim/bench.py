@@ -52,11 +52,11 @@ def _timed(env: GraspEnv, fn, n: int) -> float:
     return (time.perf_counter() - t) / n * 1e3
 
 
-def run(worlds: int, steps: int, point_cloud: bool, camera: bool, device: str | None) -> dict:
+def run(worlds: int, steps: int, point_cloud: bool, camera: bool, device: str | None, **env_kw) -> dict:
     objs = bench_objects()
     rng = np.random.default_rng(0)
     tasks = TaskTable.upright(objs, yaw=rng.uniform(-np.pi, np.pi, len(objs)))
-    env = GraspEnv(EnvConfig(num_worlds=worlds, device=device, point_cloud=point_cloud), objs, tasks)
+    env = GraspEnv(EnvConfig(num_worlds=worlds, device=device, point_cloud=point_cloud, **env_kw), objs, tasks)
     cloud, env._cloud = env._cloud, None
     gen = torch.Generator(device=env.device).manual_seed(0)
     actions = [torch.rand(worlds, 24, device=env.device, generator=gen) * 2 - 1 for _ in range(16)]
@@ -121,14 +121,18 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--point-cloud", action="store_true")
     p.add_argument("--camera", action="store_true", help="also time Newton's SensorCamera on the same views")
     p.add_argument("--device", default=None)
+    p.add_argument("--substeps", type=int, default=EnvConfig.substeps, help="physics substeps per control step")
+    p.add_argument("--collide-once", action="store_true", help="collision detection once per control step")
     a = p.parse_args(argv)
     dev = wp.get_device(a.device)
     name = torch.cuda.get_device_name(dev.ordinal) if dev.is_cuda else f"CPU ({dev.name})"
-    print(f"device: {name}  warp {wp.__version__}  torch {torch.__version__}")
+    print(f"device: {name}  warp {wp.__version__}  torch {torch.__version__}  substeps {a.substeps}  "
+          f"collide {'once' if a.collide_once else 'every substep'}")
     head = f"{'worlds':>7} {'state sps':>11} {'cloud sps':>11} {'step ms':>8} {'physics':>8} {'obs+rew':>8} {'cloud ms':>9} {'camera ms':>9}"
     print(head)
     for w in a.worlds:
-        r = run(w, a.steps, a.point_cloud, a.camera, a.device)
+        r = run(w, a.steps, a.point_cloud, a.camera, a.device, substeps=a.substeps,
+                collide_every_substep=not a.collide_once)
         f = lambda k, fmt: format(r[k], fmt) if k in r else "-"
         print(f"{w:>7} {f('state_sps', '11.0f')} {f('cloud_sps', '11.0f'):>11} {f('step_ms', '8.2f')} {f('physics_ms', '8.2f')} "
               f"{f('obs_ms', '8.2f')} {f('cloud_ms', '9.2f'):>9} {f('camera_ms', '9.2f'):>9}", flush=True)
