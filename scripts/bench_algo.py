@@ -112,7 +112,11 @@ def main() -> None:
     p.add_argument("--cpu-worlds", type=int, default=1024)
     p.add_argument("--iterations", type=int, default=5)
     p.add_argument("--kmeans-n", type=int, default=270_000)
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default); "
+                   "on a loaded 2-core machine 1 thread is several times faster")
     args = p.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     rows = []
     for device in args.devices:
         name = torch.cuda.get_device_name() if device.startswith("cuda") else f"cpu ({torch.get_num_threads()} threads)"
