@@ -121,7 +121,7 @@ class GraspEnv:
         if int(tasks.object_index.max()) >= len(objects) or int(tasks.object_index.min()) < 0:
             raise ValueError(f"TaskTable.object_index must lie in [0, {len(objects)}) for this ObjectSet")
         self.objects, self.tasks = objects, tasks
-        W = self.num_worlds = self.num_envs = config.num_worlds  # num_envs: the algorithms' VecEnv name
+        self.num_worlds = self.num_envs = config.num_worlds  # num_envs: the algorithms' VecEnv name
         self.num_actions = 24
         with wp.ScopedDevice(self.wp_device):
             self._build()

@@ -181,6 +181,16 @@ def _dof(axis: Vec3, lo: float, hi: float, ke: float, kd: float, effort: float, 
                                        actuator_mode=mode)
 
 
+def _root_dofs(drive: DriveConfig) -> tuple[list, list]:
+    """The root D6 joint's 3 linear and 3 angular servo DoFs."""
+    axes = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
+    lin = [_dof(a, lo, hi, drive.root_linear_ke, drive.root_linear_kd, drive.root_linear_effort, 0.0)
+           for a, (lo, hi) in zip(axes, ROOT_LINEAR_LIMITS)]
+    ang = [_dof(a, lo, hi, drive.root_angular_ke, drive.root_angular_kd, drive.root_angular_effort, 0.0)
+           for a, (lo, hi) in zip(axes, ROOT_ANGULAR_LIMITS)]
+    return lin, ang
+
+
 def build_hand(b: ModelBuilder, root: wp.transform, drive: DriveConfig, shape_cfg: ModelBuilder.ShapeConfig) -> HandLayout:
     """Add the procedural hand to builder `b` with its wrist at `root` (world frame); returns its layout."""
     gc = {"mujoco:gravcomp": 1.0}
@@ -188,10 +198,7 @@ def build_hand(b: ModelBuilder, root: wp.transform, drive: DriveConfig, shape_cf
     palm = b.add_link(xform=root, label="palm", custom_attributes=gc)
     hx, hy, hz = PALM_HALF_EXTENTS
     b.add_shape_box(palm, xform=wp.transform((hx, 0.0, 0.0), wp.quat_identity()), hx=hx, hy=hy, hz=hz, cfg=shape_cfg)
-    lin = [_dof(a, lo, hi, drive.root_linear_ke, drive.root_linear_kd, drive.root_linear_effort, 0.0)
-           for a, (lo, hi) in zip(((1, 0, 0), (0, 1, 0), (0, 0, 1)), ROOT_LINEAR_LIMITS)]
-    ang = [_dof(a, lo, hi, drive.root_angular_ke, drive.root_angular_kd, drive.root_angular_effort, 0.0)
-           for a, (lo, hi) in zip(((1, 0, 0), (0, 1, 0), (0, 0, 1)), ROOT_ANGULAR_LIMITS)]
+    lin, ang = _root_dofs(drive)
     joints = [b.add_joint_d6(-1, palm, parent_xform=root, linear_axes=lin, angular_axes=ang, label="root")]
     links = {"palm": (palm, (0.0, 0.0, 0.0))}
     joint_of_dof: dict[str, int] = {}
@@ -274,10 +281,7 @@ def build_mjcf_hand(b: ModelBuilder, spec: MJCFHand, root: wp.transform, drive: 
                     shape_cfg: ModelBuilder.ShapeConfig) -> HandLayout:
     """Import `spec.path` into builder `b` with its root body on a 6-DoF D6 root at `root`; returns its layout."""
     body0, joint0, coord0, shape0 = b.body_count, b.joint_count, b.joint_coord_count, b.shape_count
-    lin = [_dof(a, lo, hi, drive.root_linear_ke, drive.root_linear_kd, drive.root_linear_effort, 0.0)
-           for a, (lo, hi) in zip(((1, 0, 0), (0, 1, 0), (0, 0, 1)), ROOT_LINEAR_LIMITS)]
-    ang = [_dof(a, lo, hi, drive.root_angular_ke, drive.root_angular_kd, drive.root_angular_effort, 0.0)
-           for a, (lo, hi) in zip(((1, 0, 0), (0, 1, 0), (0, 0, 1)), ROOT_ANGULAR_LIMITS)]
+    lin, ang = _root_dofs(drive)
     b.add_mjcf(spec.path, xform=root, base_joint={"joint_type": newton.JointType.D6, "linear_axes": lin,
                                                    "angular_axes": ang, "label": "root"},
                enable_self_collisions=False, parse_visuals=False)
