@@ -2,8 +2,8 @@
 
 Prints one row per world count: env steps/s state-only (and with point clouds), and the ms per
 control step split into physics (collision + solver substeps), observations + reward + resets, and
-the point cloud. With --camera it also times Newton's SensorCamera (depth + shape index) rendering
-the same 5 views at the same resolution, for comparison with the Warp ray caster.
+the point cloud (the Warp ray caster). With --camera it also times the SensorCamera backend (Newton's
+SensorCamera renders the same 5 views per world, then back-projection and sampling), for comparison.
 """
 
 from __future__ import annotations
@@ -73,45 +73,17 @@ def run(worlds: int, steps: int, point_cloud: bool, camera: bool, device: str | 
         row["cloud_ms"] = _timed(env, cloud.compute, max(steps // 4, 5))
         row["cloud_sps"] = worlds / (row["step_ms"] + row["cloud_ms"]) * 1e3
         if camera:
-            row["camera_ms"] = _camera_ms(env, cloud, max(steps // 10, 3))
+            row["camera_ms"] = _camera_ms(env, max(steps // 4, 5))
     return row
 
 
-def _camera_ms(env: GraspEnv, cloud, n: int) -> float:
-    """Time SensorCamera rendering the 5 views of every world at the cloud's resolution."""
-    import math
+def _camera_ms(env: GraspEnv, n: int) -> float:
+    """ms per cloud of the SensorCamera backend (render the same 5 views, back-project, sample)."""
+    from sim.pointcloud import CloudConfig, SceneCloud
 
-    from newton.sensors import SensorCamera
-    from scipy.spatial.transform import Rotation
-
-    from sim.constants import CAMERA_EYES, CAMERA_TARGET, TABLE_TOP_Z
-
-    res, W = cloud.cfg.resolution, env.num_worlds
-    with wp.ScopedDevice(env.wp_device):
-        cam = SensorCamera(env.model, load_textures=False)
-        views = wp.array(np.repeat(np.arange(W), len(CAMERA_EYES)).astype(np.int32), dtype=wp.int32)
-        rays = SensorCamera.compute_camera_rays_pinhole(res, res, camera_fov=math.radians(40.0))
-        poses = []
-        for eye in CAMERA_EYES:
-            e = np.array(eye) + [0, 0, TABLE_TOP_Z]
-            tgt = np.array(CAMERA_TARGET) + [0, 0, TABLE_TOP_Z]
-            f = (tgt - e) / np.linalg.norm(tgt - e)
-            up = np.array([0, 0, 1.0]) if abs(f[2]) < 0.9 else np.array([1.0, 0, 0])
-            r = np.cross(f, up)
-            r /= np.linalg.norm(r)
-            rot = np.stack([r, np.cross(r, f), -f], 1)      # camera looks along local -z, +y up
-            poses.append(wp.transform(wp.vec3(*e), wp.quat(*Rotation.from_matrix(rot).as_quat())))
-        xf = wp.array(poses * W, dtype=wp.transformf)
-        nv = W * len(CAMERA_EYES)
-        depth = cam.allocate_image_depth(nv, res, res)
-        sid = cam.allocate_image_shape_index(nv, res, res)
-
-        def render():
-            env.model.bvh_refit_shapes(env.states[0])
-            cam.update(env.states[0], xf, rays, depth_image=depth, shape_index_image=sid, world_indices=views)
-
-        render()
-        return _timed(env, render, n)
+    cloud = SceneCloud(env, CloudConfig(backend="sensor_camera"))
+    cloud.compute()
+    return _timed(env, cloud.compute, n)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -119,7 +91,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--worlds", type=int, nargs="+", default=[1024, 4096, 16384])
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--point-cloud", action="store_true")
-    p.add_argument("--camera", action="store_true", help="also time Newton's SensorCamera on the same views")
+    p.add_argument("--camera", action="store_true", help="also time the SensorCamera cloud backend")
     p.add_argument("--device", default=None)
     p.add_argument("--substeps", type=int, default=EnvConfig.substeps, help="physics substeps per control step")
     p.add_argument("--collide-once", action="store_true", help="collision detection once per control step")

@@ -21,6 +21,7 @@ from sim.constants import CONTROL_DT, EPISODE_LENGTH, GOAL_HEIGHT, TABLE_TOP_Z
 from sim.hand import DriveConfig, MJCFHand
 from sim.objects import ObjectSet, TaskTable
 from sim.observations import object_obs, points_on_bodies, robot_obs
+from sim.pointcloud import CloudConfig
 from sim.reward import RewardConfig, reward_terms, total_reward
 from sim.scene import ContactConfig, build_scene
 from sim.transforms import quat_mul, yaw_quat
@@ -72,6 +73,8 @@ class EnvConfig:
     """Contact materials."""
     reward: RewardConfig = field(default_factory=RewardConfig)
     """Reward terms and scales."""
+    cloud: CloudConfig = field(default_factory=CloudConfig)
+    """Point-cloud settings (used when point_cloud is True)."""
 
     def __post_init__(self):
         if self.substeps < 2 or self.substeps % 2:
@@ -132,7 +135,7 @@ class GraspEnv:
         if config.point_cloud:
             from sim.pointcloud import SceneCloud
 
-            self._cloud = SceneCloud(self)
+            self._cloud = SceneCloud(self, config.cloud)
         self.reset()
 
     # ---------------------------------------------------------------- construction

@@ -37,6 +37,13 @@ class CloudConfig:
     """m above the table top below which points are dropped."""
     points: int = POINT_CLOUD_SIZE
     """Points per cloud."""
+    backend: str = "raycast"
+    """"raycast" (the Warp kernel below) or "sensor_camera" (Newton's SensorCamera depth + shape index,
+    back-projected; one fixed field of view, the object's convex pieces instead of its visual mesh)."""
+
+    def __post_init__(self):
+        if self.backend not in ("raycast", "sensor_camera"):
+            raise ValueError(f"CloudConfig.backend must be 'raycast' or 'sensor_camera', got {self.backend!r}")
 
 
 @wp.func
@@ -89,6 +96,18 @@ def _ray_box(o: wp.vec3, d: wp.vec3, he: wp.vec3) -> float:
     return float(_MISS)
 
 
+@wp.func
+def _aim_frame(eye: wp.vec3, centre: wp.vec3) -> wp.mat33:
+    """Columns: right, up, forward of a camera at `eye` looking at `centre` (z-up world)."""
+    fwd = wp.normalize(centre - eye)
+    up = wp.vec3(0.0, 0.0, 1.0)
+    if wp.abs(fwd[2]) > 0.9:
+        up = wp.vec3(1.0, 0.0, 0.0)
+    right = wp.normalize(wp.cross(fwd, up))
+    up = wp.cross(right, fwd)
+    return wp.matrix_from_cols(right, up, fwd)
+
+
 @wp.kernel
 def _shape_frames(body_q: wp.array(dtype=wp.transform), bodies_per_world: int, shape_body: wp.array(dtype=int),
                   shape_xform: wp.array(dtype=wp.transform),
@@ -115,12 +134,10 @@ def _cast(body_q: wp.array(dtype=wp.transform), bodies_per_world: int, object_bo
     obj_xf = body_q[base + object_body]
     eye = eyes[cam]
     centre = wp.transform_get_translation(obj_xf)
-    fwd = wp.normalize(centre - eye)
-    up = wp.vec3(0.0, 0.0, 1.0)
-    if wp.abs(fwd[2]) > 0.9:
-        up = wp.vec3(1.0, 0.0, 0.0)
-    right = wp.normalize(wp.cross(fwd, up))
-    up = wp.cross(right, fwd)
+    f = _aim_frame(eye, centre)
+    right = wp.vec3(f[0, 0], f[1, 0], f[2, 0])
+    up = wp.vec3(f[0, 1], f[1, 1], f[2, 1])
+    fwd = wp.vec3(f[0, 2], f[1, 2], f[2, 2])
     obj = world_object[w]
     half = wp.min(roi_radius[obj] / wp.length(centre - eye), 0.95)
     tan_half = wp.tan(wp.asin(half))
@@ -167,6 +184,44 @@ def _cast(body_q: wp.array(dtype=wp.transform), bodies_per_world: int, object_bo
     labels[w, cam * res * res + pix] = wp.int8(label)
 
 
+@wp.kernel
+def _aim_cameras(body_q: wp.array(dtype=wp.transform), bodies_per_world: int, object_body: int,
+                 eyes: wp.array(dtype=wp.vec3),
+                 # outputs
+                 cam_xf: wp.array(dtype=wp.transformf)):
+    """SensorCamera poses (looking along local -z, +y up) of every (world, camera), aimed at the object."""
+    w, cam = wp.tid()
+    eye = eyes[cam]
+    f = _aim_frame(eye, wp.transform_get_translation(body_q[w * bodies_per_world + object_body]))
+    rot = wp.matrix_from_cols(wp.vec3(f[0, 0], f[1, 0], f[2, 0]), wp.vec3(f[0, 1], f[1, 1], f[2, 1]),
+                              -wp.vec3(f[0, 2], f[1, 2], f[2, 2]))
+    cam_xf[w * eyes.shape[0] + cam] = wp.transformf(eye, wp.quat_from_matrix(rot))
+
+
+@wp.kernel
+def _backproject(depth: wp.array3d(dtype=wp.float32), shape_index: wp.array3d(dtype=wp.uint32),
+                 cam_xf: wp.array(dtype=wp.transformf), rays: wp.array4d(dtype=wp.vec3f),
+                 shape_label: wp.array(dtype=wp.int8), cams: int, table_top: float, crop_z: float,
+                 # outputs
+                 points: wp.array(dtype=wp.vec3, ndim=2), labels: wp.array(dtype=wp.int8, ndim=2)):
+    """World points and labels of SensorCamera pixels (view v = world * cams + camera)."""
+    v, y, x = wp.tid()
+    h, wd = depth.shape[1], depth.shape[2]
+    s = shape_index[v, y, x]
+    dist = depth[v, y, x]
+    label = int(-1)
+    if s < wp.uint32(shape_label.shape[0]) and dist > 0.0:
+        label = int(shape_label[int(s)])
+    xf = cam_xf[v]
+    o = wp.transform_point(xf, rays[y, x, 0, 0])
+    p = o + dist * wp.normalize(wp.transform_vector(xf, rays[y, x, 0, 1]))
+    if p[2] < table_top + crop_z:
+        label = -1
+    i = (v % cams) * h * wd + y * wd + x
+    points[v / cams, i] = p
+    labels[v / cams, i] = wp.int8(label)
+
+
 class SceneCloud:
     """Point clouds of a GraspEnv's worlds; `compute()` returns ((W, 1024, 3) table frame, (W, 1024) int8)."""
 
@@ -207,10 +262,46 @@ class SceneCloud:
         self._wp = [wp.from_torch(self.world_object), wp.from_torch(self.points, dtype=wp.vec3),
                     wp.from_torch(self.labels, dtype=wp.int8)]
         self.generator = torch.Generator(device=tdev).manual_seed(env.cfg.seed + 1)
+        if self.cfg.backend == "sensor_camera":
+            self._init_camera(radius)
+
+    def _init_camera(self, radius: list[float]):
+        from newton.sensors import SensorCamera
+
+        env, res, C = self.env, self.cfg.resolution, len(CAMERA_EYES)
+        m, sc = env.model, env.scene
+        body = m.shape_body.numpy()
+        local = np.where(body >= 0, body % sc.bodies_per_world, -1)
+        label = np.where(local == sc.object_body, 1, np.where((local >= 0) & (local < sc.object_body), 0, -1))
+        with wp.ScopedDevice(env.wp_device):
+            self.camera = SensorCamera(m, load_textures=False)
+            fov = 2.0 * np.arcsin(min(max(radius) / 0.5, 0.95))   # the nominal eye distance is 0.5 m
+            self.cam_rays = SensorCamera.compute_camera_rays_pinhole(res, res, camera_fov=float(fov))
+            self.cam_xf = wp.zeros(env.num_worlds * C, dtype=wp.transformf)
+            self.views = wp.array(np.repeat(np.arange(env.num_worlds), C).astype(np.int32), dtype=wp.int32)
+            self.depth = self.camera.allocate_image_depth(env.num_worlds * C, res, res)
+            self.shape_index = self.camera.allocate_image_shape_index(env.num_worlds * C, res, res)
+            self.shape_label = wp.array(label.astype(np.int8), dtype=wp.int8)
+
+    def _render(self):
+        env = self.env
+        state, res = env.states[0], self.cfg.resolution
+        wp.launch(_aim_cameras, dim=(env.num_worlds, len(CAMERA_EYES)), device=env.wp_device,
+                  inputs=[state.body_q, env.scene.bodies_per_world, env.scene.object_body, self.eyes], outputs=[self.cam_xf])
+        env.model.bvh_refit_shapes(state)
+        self.camera.update(state, self.cam_xf, self.cam_rays, depth_image=self.depth, shape_index_image=self.shape_index,
+                           world_indices=self.views)
+        wp.launch(_backproject, dim=(env.num_worlds * len(CAMERA_EYES), res, res), device=env.wp_device,
+                  inputs=[self.depth, self.shape_index, self.cam_xf, self.cam_rays, self.shape_label, len(CAMERA_EYES),
+                          TABLE_TOP_Z, self.cfg.crop_min_z], outputs=[self._wp[1], self._wp[2]])
 
     def cast(self) -> tuple[torch.Tensor, torch.Tensor]:
         """All ray hits (W, rays, 3) world frame and labels (W, rays) int8 (-1 = dropped)."""
         env = self.env
+        if self.cfg.backend == "sensor_camera":
+            with wp.ScopedDevice(env.wp_device):
+                self._render()
+            return self.points, self.labels
         self.world_object.copy_(env.task_object[env.task_id])
         hx, hy, _ = TABLE_HALF_EXTENTS
         res = self.cfg.resolution

@@ -3,20 +3,23 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
 import newton
 from sim import EnvConfig, GraspEnv, ObjectSet, TaskTable
 from sim.constants import CAMERA_EYES, TABLE_TOP_Z
+from sim.pointcloud import CloudConfig
 
 HALF = np.array([0.03, 0.02, 0.015])
 YAW = 0.4
 
 
-def _env():
+def _env(backend: str):
     objs = ObjectSet.from_meshes({"box": trimesh.creation.box(2 * HALF)})
-    env = GraspEnv(EnvConfig(num_worlds=2, device="cpu", point_cloud=True), objs, TaskTable.upright(objs, yaw=np.array([YAW])))
+    cfg = EnvConfig(num_worlds=2, device="cpu", point_cloud=True, cloud=CloudConfig(backend=backend))
+    env = GraspEnv(cfg, objs, TaskTable.upright(objs, yaw=np.array([YAW])))
     env.reset()
     q = env.joint_q.clone()
     q[0, 1], q[0, 2] = 0.35, 0.1       # world 0: hand far aside
@@ -55,8 +58,12 @@ def _hand_distance(env, w: int, p: np.ndarray) -> np.ndarray:
     return d
 
 
-def test_cloud_points_lie_on_their_surfaces_with_right_labels():
-    env = _env()
+BACKENDS = pytest.mark.parametrize("backend", ["raycast", "sensor_camera"])
+
+
+@BACKENDS
+def test_cloud_points_lie_on_their_surfaces_with_right_labels(backend):
+    env = _env(backend)
     obs = env._observe()
     pts, lab = obs["point_cloud"].numpy(), obs["point_label"].numpy()
     assert pts.shape == (2, 1024, 3) and lab.dtype == np.int8
@@ -73,8 +80,9 @@ def test_cloud_points_lie_on_their_surfaces_with_right_labels():
     assert (lab[0] == 1).all()                              # hand out of view in world 0
 
 
-def test_the_hand_occludes_the_object_from_the_top_camera():
-    env = _env()
+@BACKENDS
+def test_the_hand_occludes_the_object_from_the_top_camera(backend):
+    env = _env(backend)
     _, lab = env._cloud.cast()
     res2 = env._cloud.cfg.resolution ** 2
     top = len(CAMERA_EYES) - 1
