@@ -1,7 +1,7 @@
 """Scene constants shared by the environment, the rest-pose drops and the point clouds.
 
 Values follow the reference implementation (UniDexGrasp/UniDexGrasp++, see
-docs/deviations.md for where we differ). Units: metres, seconds, z up.
+docs/sim.md, "Deviations", for where we differ). Units: metres, seconds, z up.
 """
 
 TABLE_HALF_EXTENTS = (0.5, 0.5, 0.3)
