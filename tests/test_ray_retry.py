@@ -28,8 +28,8 @@ from toy.harness import TESTS_DIR, last_run
 from toy.pipeline import MergeParams, SourceParams, merge_stage, source_stage
 
 from artifacts.store import Store
-from workflow.executors import (ProcessExecutor, SerialExecutor, cpus_per_gpu, gpu_assignment, ray_task_options,
-                                visible_gpus)
+from workflow.executors import (ProcessExecutor, SerialExecutor, cpus_per_gpu, gpu_assignment,
+                                ray_task_options, visible_gpus)
 from workflow.graph import Graph
 from workflow.stage import Stage
 
@@ -63,7 +63,8 @@ def run_specialist(ctx, inputs, p: SpecialistParams) -> dict:
     if (ck := ctx.checkpoint.load()) is not None:
         start, state = ck
         w = state["w"]
-    _trace(ctx, f"start {start} cvd={os.environ.get('CUDA_VISIBLE_DEVICES', '-')}")
+    _trace(ctx, f"start {start} cvd={os.environ.get('CUDA_VISIBLE_DEVICES', '-')} device={ctx.device} "
+                f"cuda_devices={torch.cuda.device_count()}")
     for step in range(start, p.steps):
         _trace(ctx, f"step {step}")
         w = w - p.lr * 2 * (w - target)
@@ -113,6 +114,11 @@ def _config(tmp_path: Path) -> Path:
 def _lines(log: Path) -> list[tuple[str, str, str]]:
     """(name, pid, what) per trace line."""
     return [(n, pid, what) for n, _k, pid, what in (l.split(" ", 3) for l in log.read_text().splitlines())]
+
+
+def _cvd(what: str) -> str:
+    """The CUDA_VISIBLE_DEVICES a `start ... cvd=X ...` trace line recorded."""
+    return what.split("cvd=")[1].split()[0]
 
 
 def _keys_and_totals(store: Path) -> tuple[dict, dict]:
@@ -167,7 +173,8 @@ def _check_resumed(log: Path, kill_dir: Path, steps: int = 8) -> dict[str, list[
 
 def _env(log: Path, kill_dir: Path | None, **extra: str) -> dict:
     """The CLI's environment: no kill switch unless `kill_dir` is given."""
-    env = dict(os.environ, TOY_EXEC_LOG=str(log), PYTHONPATH=str(TESTS_DIR), **extra)
+    path = os.pathsep.join(p for p in (str(TESTS_DIR), os.environ.get("PYTHONPATH")) if p)
+    env = dict(os.environ, TOY_EXEC_LOG=str(log), PYTHONPATH=path, **extra)
     env.pop("DEXFORGE_STORE", None)
     env.pop("TOY_KILL_DIR", None)
     if kill_dir is not None:
@@ -219,7 +226,7 @@ def test_process_executor_pins_gpus_retries_a_dead_worker_and_resumes(tmp_path, 
     assert _run_in_process(tmp_path / "store", ex) == serial_reference
     assert ex.restarts == 1
     _check_resumed(log, kill_dir)
-    starts = [(pid, w.split("cvd=")[1]) for _n, pid, w in _lines(log) if w.startswith("start")]
+    starts = [(pid, _cvd(w)) for _n, pid, w in _lines(log) if w.startswith("start")]
     gpu_of = dict(starts)
     assert all(gpu_of[pid] == gpu for pid, gpu in starts)  # one GPU per worker, for good
     assert set(gpu_of.values()) == {"3", "7"}, starts  # the pool's two workers got different GPUs
@@ -255,5 +262,5 @@ def test_ray_retries_a_killed_specialist_and_resumes(tmp_path, ray_cluster, seri
     # max_calls=1: every attempt ran in a process of its own
     attempts = [(pid, w) for n, e in by_name.items() if n.startswith("gigsl1.specialist") for pid, w in e
                 if w.startswith("start")]
-    assert len(attempts) == 3 and {w.split("cvd=")[1] for _p, w in attempts} <= {"0", "1"}, attempts
+    assert len(attempts) == 3 and {_cvd(w) for _p, w in attempts} <= {"0", "1"}, attempts
     assert len({pid for pid, _w in attempts}) == 3, attempts
