@@ -34,6 +34,14 @@ class Pending(Exception):
         super().__init__(f"result of {node.name} is not cached yet")
 
 
+class UntilReached(Exception):
+    """Raised by `g.node` when a node matches `--until`: the build stops declaring there."""
+
+    def __init__(self, node: "Node"):
+        self.node = node
+        super().__init__(f"--until reached {node.name}")
+
+
 class StageFailed(Exception):
     """A stage raised; carries the stage's own traceback."""
 
@@ -85,8 +93,8 @@ class Graph:
     """Declares nodes, resolves them against the store, runs misses through an executor."""
 
     def __init__(self, store: Store, executor=None, *, status_only: bool = False,
-                 force: Iterable[str] = (), from_: Iterable[str] = (), record: RunRecord | None = None,
-                 out: Callable[[str], None] | None = None):
+                 force: Iterable[str] = (), from_: Iterable[str] = (), until: Iterable[str] = (),
+                 record: RunRecord | None = None, out: Callable[[str], None] | None = None):
         from workflow.executors import SerialExecutor
 
         self.store = store
@@ -94,6 +102,7 @@ class Graph:
         self.status_only = status_only
         self.force = list(force)
         self.from_ = list(from_)
+        self.until = list(until)
         self.record = record
         self.out = out or (lambda s: print(s, flush=True))
         self.nodes: list[Node] = []
@@ -141,6 +150,8 @@ class Graph:
         self._by_name[name] = node
         self._record(node, state="pending", label=label, stage=stage.name, partition=partition, key=node.key,
                      components=comps, source_files=files)
+        if self.until and _matches(node, self.until):
+            raise UntilReached(node)
         return node
 
     # ---- resolving
@@ -298,7 +309,7 @@ class Graph:
 
     def unmatched_selectors(self) -> list[str]:
         """`--force` / `--from` patterns that matched no declared node."""
-        return [p for p in self.force + self.from_ if not any(_matches(n, [p]) for n in self.nodes)]
+        return [p for p in self.force + self.from_ + self.until if not any(_matches(n, [p]) for n in self.nodes)]
 
 
 def _partition_order(n: Node) -> tuple:

@@ -9,12 +9,23 @@ from artifacts.runs import RunRecord
 from artifacts.store import CorruptArtifactError, Store
 from workflow.config import LoadedConfig
 from workflow.executors import SerialExecutor, make_executor
-from workflow.graph import Graph, Pending, StageFailed
+from workflow.graph import Graph, Pending, StageFailed, UntilReached
+
+
+def _build(loaded: LoadedConfig, g: Graph, out: Callable[[str], None]) -> None:
+    """Declare the pipeline and resolve it; with --until, only what the first matching node needs."""
+    try:
+        loaded.build(loaded.cfg, g)
+    except UntilReached as u:
+        g.result(u.node)
+        out(f"  --until: stopped after {u.node.name}; nodes after it were not declared")
+        return
+    g.flush()
 
 
 def run_config(loaded: LoadedConfig, store: Store, *, executor: str = "serial", jobs: int | None = None,
                status_only: bool = False, force: Iterable[str] = (), from_: Iterable[str] = (),
-               tags: Iterable[str] = (), argv: list[str] | None = None,
+               until: Iterable[str] = (), tags: Iterable[str] = (), argv: list[str] | None = None,
                out: Callable[[str], None] | None = None) -> int:
     """Build and resolve the pipeline; returns the exit code (0 ok, 1 a stage failed).
 
@@ -25,11 +36,10 @@ def run_config(loaded: LoadedConfig, store: Store, *, executor: str = "serial", 
     mode = "status" if status_only else f"run {record.run_id}"
     out(f"{mode}: config {loaded.name} (pipeline {loaded.pipeline}), store {store.root}")
     ex = SerialExecutor() if status_only else make_executor(executor, jobs)
-    g = Graph(store, ex, status_only=status_only, force=force, from_=from_, record=record, out=out)
+    g = Graph(store, ex, status_only=status_only, force=force, from_=from_, until=until, record=record, out=out)
     try:
         try:
-            loaded.build(loaded.cfg, g)
-            g.flush()
+            _build(loaded, g, out)
         except Pending as p:
             g.flush()
             out(f"  expansion stops at {p.node.name}: its result is not cached, so the nodes "

@@ -13,6 +13,8 @@ def _config_args(p) -> None:
                    help="recompute nodes of this stage name or label glob, even if cached (repeatable)")
     p.add_argument("--from", dest="from_", action="append", default=[], metavar="STAGE",
                    help="recompute nodes of this stage/label and everything downstream (repeatable)")
+    p.add_argument("--until", action="append", default=[], metavar="LABEL",
+                   help="stop at the first node matching this stage/label glob: run only what it needs")
     add_store_arg(p)
 
 
@@ -36,7 +38,7 @@ def _run(args) -> int:
 
     loaded = load_config(args.config, args.set)
     return run_config(loaded, Store(args.store), executor=args.executor, jobs=args.jobs,
-                      status_only=args.dry_run, force=args.force, from_=args.from_, tags=args.tag,
+                      status_only=args.dry_run, force=args.force, from_=args.from_, until=args.until, tags=args.tag,
                       argv=args.argv)
 
 
