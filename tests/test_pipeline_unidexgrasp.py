@@ -1,0 +1,120 @@
+"""The UniDexGrasp++ pipeline end to end on CPU: the smoke DAG, cache hits, kill + resume, and
+that a vision-only config change leaves every state stage cached.
+
+One module-scoped run of the smoke preset builds the store (a few minutes on 2 cores); the
+other tests reuse it (copies where they change it).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SPECIALIST_PARAM = "gigsl.specialist.iterations=4"
+"""A change that re-runs the state specialists (and only what follows them)."""
+
+
+def workflow(*args: str, store: Path, timeout: float = 900) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.run([sys.executable, "-m", "workflow.cli", *args, "--store", str(store)], cwd=ROOT,
+                          env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def node_lines(output: str) -> dict[str, str]:
+    """{node name: the state word of its last line} from `workflow run/status` output."""
+    states = {}
+    for line in output.splitlines():
+        parts = line.split()
+        if len(parts) >= 3 and line.startswith("  ") and parts[0] in ("hit", "run", "done", "FAILED", "pending", "running"):
+            states[parts[1]] = parts[0]
+    return states
+
+
+def last_run(store: Path) -> dict:
+    runs = sorted((store / "runs").glob("*.json"), key=lambda p: p.stat().st_mtime)
+    return json.loads(runs[-1].read_text())
+
+
+@pytest.fixture(scope="module")
+def smoke_store(tmp_path_factory) -> Path:
+    store = tmp_path_factory.mktemp("smoke") / "store"
+    r = workflow("run", "smoke", store=store)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return store
+
+
+def test_smoke_runs_every_stage_and_reports(smoke_store):
+    run = last_run(smoke_store)
+    assert run["status"] == "complete"
+    stages = {n["stage"] for n in run["nodes"].values()}
+    assert {"dataset", "rest_poses", "task_samples", "autoencoder", "task_features", "clustering", "curriculum",
+            "state_ppo", "specialist", "distill", "evaluation", "report"} <= stages
+    assert all(n["state"] == "computed" for n in run["nodes"].values())
+    report = next(n for n in run["nodes"].values() if n["stage"] == "report")
+    out = smoke_store / "objects" / report["key"][:2] / report["key"]
+    text = (out / "report.md").read_text()
+    for name in ("SG1", "VG1", "state GiGSL 1 generalist", "vision GiGSL 1 generalist"):
+        assert name in text
+    assert (out / "success_curve.png").stat().st_size > 1000
+
+
+def test_second_run_is_all_cache_hits(smoke_store):
+    r = workflow("run", "smoke", store=smoke_store)
+    assert r.returncode == 0, r.stderr[-3000:]
+    run = last_run(smoke_store)
+    assert run["nodes"] and all(n["state"] == "hit" for n in run["nodes"].values()), \
+        [k for k, n in run["nodes"].items() if n["state"] != "hit"]
+
+
+def test_vision_backbone_change_keeps_the_state_part_cached(smoke_store):
+    r = workflow("status", "smoke", "--set", "vision.distill.backbone.kind=pointnet", store=smoke_store)
+    assert r.returncode == 0, r.stderr[-3000:]
+    states = node_lines(r.stdout)
+    vision = {k for k in states if k.startswith(("vision", "eval_vision", "eval.vision", "report"))}
+    state_part = set(states) - vision
+    assert "vision.distill0" in states and states["vision.distill0"] != "hit"
+    assert state_part and all(states[k] == "hit" for k in state_part), \
+        {k: states[k] for k in state_part if states[k] != "hit"}
+
+
+def test_killed_specialist_resumes_and_finished_ones_are_skipped(smoke_store, tmp_path):
+    store = tmp_path / "store"
+    shutil.copytree(smoke_store, store)
+    args = [sys.executable, "-m", "workflow.cli", "run", "smoke", "--set", SPECIALIST_PARAM,
+            "--until", "state_gigsl1.distill", "--store", str(store)]
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    deadline = time.monotonic() + 600
+    victim = None
+    while time.monotonic() < deadline and victim is None:
+        time.sleep(0.5)
+        try:
+            nodes = last_run(store)["nodes"]
+        except (IndexError, json.JSONDecodeError):
+            continue
+        first, second = nodes.get("state_gigsl1.specialist[0]"), nodes.get("state_gigsl1.specialist[1]")
+        if first and second and first.get("state") == "computed" and second.get("state") == "running":
+            if list((store / "scratch" / second["key"]).glob("ckpt_*")):
+                victim = second["key"]
+        assert proc.poll() is None, proc.stdout.read()[-3000:]
+    assert victim, "specialist[1] never reached a checkpoint"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (store / "objects" / victim[:2] / victim).exists()
+
+    r = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    states = node_lines(r.stdout)
+    assert states["state_gigsl1.specialist[0]"] == "hit"
+    assert states["state_gigsl1.specialist[1]"] == "done"
+    assert "state_gigsl1.specialist[1]: resuming: checkpoint step" in r.stdout
+    assert states["state_gigsl1.distill"] == "done"
