@@ -251,7 +251,7 @@ class GraspEnv:
         done = timeout | ~finite
         info = {f"reward/{k}": torch.where(finite, v, torch.zeros_like(v)) for k, v in terms.items()}
         info.update(success=self.success.clone(), episode_done=done, episode_success=self.success & done,
-                    contact_overflow=self.overflow[0] != 0)
+                    time_outs=timeout & finite, contact_overflow=self.overflow[0] != 0)
         reward = torch.where(finite, reward, torch.zeros_like(reward))
         self.nonfinite_resets += (~finite).sum()
         info["nonfinite_resets"] = self.nonfinite_resets.clone()

@@ -85,4 +85,5 @@ def load_autoencoder(artifact, device: str) -> PointCloudAE:
 
 
 autoencoder_stage = Stage(name="autoencoder", params=AutoencoderParams, run=run, code_version="1",
-                          sources=["stages/autoencoder.py", "stages/tasks.py", "stages/algo/pointcloud_ae.py"], gpu=True)
+                          sources=["stages/autoencoder.py", "stages/tasks.py", "stages/algo/pointcloud_ae.py",
+                                   "stages/algo/config.py"], gpu=True)

@@ -169,4 +169,4 @@ def run(ctx, inputs, params: EvalParams) -> dict:
 
 evaluation_stage = Stage(name="evaluation", params=EvalParams, run=run, code_version="1",
                          sources=["stages/evaluation.py", "stages/envs.py", "stages/tasks.py", *SIM_SOURCES,
-                                  "stages/algo/actor_critic.py", "stages/algo/kmeans.py"], gpu=True)
+                                  "stages/algo"], gpu=True)

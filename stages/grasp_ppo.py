@@ -21,9 +21,8 @@ from stages.tasks import features_of, task_table
 from stages.training import ppo_learn, train_resumable
 from workflow.stage import Stage
 
-SOURCES = ["stages/grasp_ppo.py", "stages/training.py", "stages/envs.py", "stages/tasks.py",
-           "stages/algo/ppo.py", "stages/algo/actor_critic.py", "stages/algo/vecenv.py",
-           "stages/algo/vision_backbone.py", *SIM_SOURCES]
+SOURCES = ["stages/grasp_ppo.py", "stages/training.py", "stages/envs.py", "stages/tasks.py", "stages/algo",
+           *SIM_SOURCES]
 
 
 @dataclass

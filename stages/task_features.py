@@ -67,5 +67,4 @@ def run(ctx, inputs, params: FeatureParams) -> dict:
 
 task_features_stage = Stage(name="task_features", params=FeatureParams, run=run, code_version="1",
                             sources=["stages/task_features.py", "stages/autoencoder.py", "stages/tasks.py",
-                                     "stages/algo/pointcloud_ae.py", "stages/algo/actor_critic.py",
-                                     "stages/algo/vision_backbone.py"], gpu=True)
+                                     "stages/algo"], gpu=True)
