@@ -45,6 +45,28 @@ def main_table(rows: list[dict], include_paper: bool) -> list[list[str]]:
     return table
 
 
+def final_rows(summary: dict) -> dict[str, dict]:
+    """The last state and the last vision row of a report summary (the pipeline's final policies)."""
+    out = {}
+    for r in summary.get("rows", []):
+        out[r["kind"]] = r
+    return out
+
+
+def ablation_table(reports: dict[str, dict | None]) -> list[list[str]]:
+    """One row per config: its final state and vision generalists' success per split (%)."""
+    head = ["config"] + [f"{kind} {SPLIT_TITLES[s]}" for kind in ("state", "vision") for s in SPLITS]
+    table = [head]
+    for name, summary in reports.items():
+        if summary is None:
+            table.append([name] + ["not run"] * (len(head) - 1))
+            continue
+        final = final_rows(summary)
+        table.append([name] + [_pct(final[k]["success"].get(s)) if k in final else "—"
+                               for k in ("state", "vision") for s in SPLITS])
+    return table
+
+
 def category_table(row: dict) -> list[list[str]]:
     """Per-category success (%) of one evaluation, split by split."""
     table = [["split", "category", "tasks", "success %"]]

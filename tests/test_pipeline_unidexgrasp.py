@@ -118,3 +118,12 @@ def test_killed_specialist_resumes_and_finished_ones_are_skipped(smoke_store, tm
     assert states["state_gigsl1.specialist[1]"] == "done"
     assert "state_gigsl1.specialist[1]: resuming: checkpoint step" in r.stdout
     assert states["state_gigsl1.distill"] == "done"
+
+
+def test_compare_reads_the_final_policies_of_a_config(smoke_store, tmp_path):
+    r = workflow("compare", "smoke", "small", "--out", str(tmp_path), store=smoke_store)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = {line.split("|")[1].strip(): line for line in r.stdout.splitlines() if line.startswith("| ")}
+    assert "not run" not in rows["smoke"] and "%" not in rows["smoke"]
+    assert "not run" in rows["small"]
+    assert (tmp_path / "ablation.csv").read_text().startswith("config,")
