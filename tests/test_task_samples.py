@@ -1,0 +1,60 @@
+"""Task samples: their first-frame clouds lie on the objects' surfaces in their rest poses."""
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+
+from sim.constants import CAMERA_EYES
+from stages.dataset import DatasetParams, dataset_stage
+from stages.envs import EnvParams
+from stages.objects.artifact import read_dataset
+from stages.objects.drop import quat_to_matrix
+from stages.rest_poses import RestPoseParams, rest_poses_stage
+from stages.task_samples import TaskSampleParams, task_samples_stage
+
+
+@pytest.fixture(scope="module")
+def samples(tmp_path_factory):
+    from artifacts.store import Store
+    from workflow.graph import Graph
+
+    store = Store(tmp_path_factory.mktemp("store"))
+    g = Graph(store, out=lambda s: None)
+    ds = g.node(dataset_stage, DatasetParams(n_train=3, n_test_seen=0, n_test_unseen=0, seed=2,
+                                             categories=("mug", "box", "cone")))
+    rp = g.node(rest_poses_stage, RestPoseParams(drops_per_object=2, settle_s=1.5, check_s=0.5, verify_s=0.5),
+                inputs={"dataset": ds})
+    ts = g.node(task_samples_stage, TaskSampleParams(num_samples=6, seed=3, env=EnvParams(num_worlds=6)),
+                inputs={"dataset": ds, "rest_poses": rp})
+    summary = g.result(ts)
+    return (read_dataset(store.open(ds.key).path), store.open(rp.key).npz("rest_poses.npz"),
+            store.open(ts.key).npz("tasks.npz"), summary)
+
+
+def _yaw_matrix(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def test_object_points_lie_on_the_object_in_its_rest_pose(samples):
+    ds, poses, t, summary = samples
+    assert summary["tasks"] == 6 and t["cloud"].shape == (6, 1024, 3) and t["label"].shape == (6, 1024)
+    for i in range(len(t["yaw"])):
+        obj, pose = int(t["object_index"][i]), int(t["pose_index"][i])
+        v, f = ds.visual[obj]
+        R = _yaw_matrix(float(t["yaw"][i])) @ quat_to_matrix(poses["quat"][pose].astype(float)[None])[0]
+        mesh = trimesh.Trimesh(v @ R.T + [0.0, 0.0, float(poses["z"][pose])], f, process=False)
+        pts = t["cloud"][i][t["label"][i] == 1].astype(np.float64)     # table frame = rest-pose frame here
+        assert len(pts) > 50, f"task {i}: only {len(pts)} object points"
+        # distance to a dense surface sample bounds the distance to the surface from above
+        surface = mesh.sample(200_000, seed=i)
+        dist = cKDTree(surface).query(pts)[0]
+        assert dist.max() < 2e-3, (i, ds.objects[obj]["name"], dist.max())
+
+
+def test_hand_points_are_labelled_and_above_the_object(samples):
+    _, _, t, _ = samples
+    hand = t["cloud"][t["label"] == 0].astype(np.float64)
+    assert len(hand) > 0 and hand[:, 2].min() > 0.05       # the hand starts well above the table top
+    assert np.abs(t["cloud"][..., :2]).max() < max(abs(e[0]) + abs(e[1]) for e in CAMERA_EYES)
