@@ -12,7 +12,7 @@ from typing import Callable
 from stages.algo.ppo import PPO
 
 METRIC_KEYS = ("success_rate", "return", "episodes", "loss/surrogate", "loss/value", "loss/entropy",
-               "lr", "kl", "action_std", "fps")
+               "loss/action", "lr", "kl", "action_std", "fps", "time/rollout", "time/update")
 
 
 def _finite(stats: dict, extra: dict) -> dict:
