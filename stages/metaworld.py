@@ -158,10 +158,10 @@ def _finish(ctx, ac: ActorCritic, env: MetaWorldVecEnv, e: EnvParams, learner, l
     save_policy(ctx.out_dir, ac)
     wall = time.perf_counter() - t0
     names = task_names(env.cfg.benchmark)
+    train_sr = float(last.get("success_rate", float("nan")))
     return {"success": float(np.mean(list(per_task.values()))),
             "success_per_task": {names[t]: s for t, s in per_task.items()},
-            "train_success_rate": float(last.get("success_rate", float("nan"))) if math.isfinite(
-                last.get("success_rate", float("nan"))) else None,
+            "train_success_rate": train_sr if math.isfinite(train_sr) else None,
             "env_steps": int(learner.env_steps), "eval_env_steps": e.eval_episodes * e.max_episode_steps * env.num_envs,
             "wall_s": wall, "eval_wall_s": time.perf_counter() - t_eval,
             "total_env_steps": int(history[0] + learner.env_steps), "total_wall_s": history[1] + wall}

@@ -34,8 +34,9 @@ def _seed(art) -> int:
 
 
 def _method_row(arts: list) -> dict:
+    arts = sorted(arts, key=_seed)
     succ = np.array([a.summary["success"] for a in arts]) * 100
-    return {"seeds": sorted(_seed(a) for a in arts), "success_mean": float(succ.mean()),
+    return {"seeds": [_seed(a) for a in arts], "success_mean": float(succ.mean()),
             "success_std": float(succ.std()), "per_seed": {str(_seed(a)): float(s) for a, s in zip(arts, succ)},
             "env_steps": float(np.mean([a.summary["total_env_steps"] for a in arts])),
             "wall_s": float(np.mean([a.summary["total_wall_s"] for a in arts])),
