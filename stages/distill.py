@@ -86,8 +86,7 @@ def run(ctx, inputs, params: DistillParams) -> dict:
     if student.backbone is not None:
         student.backbone.freeze(False)
     learner = DAgger(student, teachers, torch.as_tensor(owner), params.dagger, ctx.device)
-    last = train_resumable(ctx, learner, params.iterations, params.checkpoint_every, {},
-                           lambda n, cb: learner.learn(env, n, cb))
+    last = train_resumable(ctx, learner, env, params.iterations, params.checkpoint_every)
     save_policy(ctx.out_dir, learner.student)
     return {"teachers": len(teachers), "kind": "vision" if student.backbone is not None else "state",
             "iterations": learner.iteration, "env_steps": learner.env_steps,

@@ -18,7 +18,7 @@ from stages.algo.ppo import PPO, PPOConfig
 from stages.algo.vecenv import obs_dims
 from stages.envs import SIM_SOURCES, EnvParams, make_env
 from stages.tasks import features_of, task_table
-from stages.training import ppo_learn, train_resumable
+from stages.training import train_resumable
 from workflow.stage import Stage
 
 SOURCES = ["stages/grasp_ppo.py", "stages/training.py", "stages/envs.py", "stages/tasks.py", "stages/algo",
@@ -88,7 +88,7 @@ def _train(ctx, inputs, params: GraspPPOParams, indices: np.ndarray, extra: dict
     if vision and params.freeze_backbone:
         ac.backbone.freeze(True)
     ppo = PPO(ac, params.ppo, ctx.device)
-    last = train_resumable(ctx, ppo, params.iterations, params.checkpoint_every, extra, ppo_learn(ppo, env))
+    last = train_resumable(ctx, ppo, env, params.iterations, params.checkpoint_every, extra)
     save_policy(ctx.out_dir, ac)
     prior = (init.summary.get("total_env_steps", 0) if init is not None else 0)
     return {"tasks": int(len(indices)), "iterations": ppo.iteration, "env_steps": ppo.env_steps,

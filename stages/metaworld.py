@@ -21,11 +21,11 @@ from stages.algo.actor_critic import ActorCritic, ActorCriticConfig, load_policy
 from stages.algo.dagger import DAgger, DAggerConfig
 from stages.algo.ppo import PPO, PPOConfig
 from stages.metaworld_goals import VERSIONS
+from stages.training import train_resumable
 from workflow.stage import Stage
 
-SOURCES = ["stages/metaworld.py", "stages/metaworld_goals.py", "sim/metaworld_env.py", "stages/algo/ppo.py",
-           "stages/algo/dagger.py", "stages/algo/rollout.py", "stages/algo/learner.py", "stages/algo/actor_critic.py",
-           "stages/algo/vecenv.py"]
+SOURCES = ["stages/metaworld.py", "stages/metaworld_goals.py", "sim/metaworld_env.py", "stages/training.py",
+           "stages/algo"]
 
 
 @dataclass
@@ -127,27 +127,7 @@ def evaluate(ac: ActorCritic, env: MetaWorldVecEnv, episodes_per_world: int) -> 
 def _train(ctx, learner, env: MetaWorldVecEnv, env_steps: int, checkpoint_every: int) -> dict:
     """Run `learner` to the env-step budget, resuming from and writing ctx checkpoints; last stats."""
     iterations = math.ceil(env_steps / (learner.cfg.num_steps * env.num_envs))
-    restored = ctx.checkpoint.load()
-    if restored is not None:
-        learner.load_state_dict(restored[1])
-        ctx.log.info("resumed %s from iteration %d", ctx.label, learner.iteration)
-    bar = ctx.progress(iterations, desc=ctx.label or "train")
-    bar.update(learner.iteration)
-    last: dict = {}
-
-    def callback(stats: dict) -> None:
-        last.update(stats)
-        row = {k: float(v) for k, v in stats.items() if isinstance(v, (int, float)) and math.isfinite(v)}
-        ctx.metrics.log({**row, "iteration": int(stats["iteration"]), "env_steps": int(stats["env_steps"])},
-                        partition=ctx.partition)
-        if learner.iteration % checkpoint_every == 0 and learner.iteration < iterations:
-            ctx.checkpoint.save(learner.iteration, learner.state_dict())
-        bar.update(1)
-        bar.set_postfix(success=f"{stats.get('success_rate', float('nan')):.2f}")
-
-    learner.learn(env, max(0, iterations - learner.iteration), callback)
-    bar.close()
-    return last
+    return train_resumable(ctx, learner, env, iterations, checkpoint_every)
 
 
 def _finish(ctx, ac: ActorCritic, env: MetaWorldVecEnv, e: EnvParams, learner, last: dict,

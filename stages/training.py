@@ -7,10 +7,6 @@ A stage killed mid-run restarts with the same cache key, finds its newest checkp
 from __future__ import annotations
 
 import math
-from typing import Callable
-
-from stages.algo.ppo import PPO
-
 METRIC_KEYS = ("success_rate", "return", "episodes", "loss/surrogate", "loss/value", "loss/entropy",
                "loss/action", "lr", "kl", "action_std", "fps", "time/rollout", "time/update")
 
@@ -21,12 +17,11 @@ def _finite(stats: dict, extra: dict) -> dict:
     return row
 
 
-def train_resumable(ctx, trainer, iterations: int, checkpoint_every: int, extra: dict | None = None,
-                    learn: Callable | None = None) -> dict:
-    """Run `trainer` (PPO or a DAgger trainer) to `iterations`, resuming from ctx's checkpoint.
+def train_resumable(ctx, trainer, env, iterations: int, checkpoint_every: int, extra: dict | None = None) -> dict:
+    """Run `trainer` (PPO or DAgger) on `env` to `iterations`, resuming from ctx's checkpoint.
 
-    `trainer` has `iteration`, `env_steps`, `state_dict()`, `load_state_dict()` and a
-    `learn(n, callback)` bound by `learn`. Logs every iteration to ctx.metrics (topic partition =
+    `trainer` has `iteration`, `state_dict()`, `load_state_dict()` and `learn(env, n, callback)`
+    (stages.algo's OnPolicyLearner). Logs every iteration to ctx.metrics (topic partition =
     ctx.partition) with `extra` fields (e.g. the curriculum level) and returns the last stats.
     """
     extra = dict(extra or {})
@@ -48,15 +43,9 @@ def train_resumable(ctx, trainer, iterations: int, checkpoint_every: int, extra:
         bar.update(1)
         bar.set_postfix(success=f"{stats.get('success_rate', float('nan')):.2f}")
 
-    remaining = max(0, iterations - trainer.iteration)
-    (learn or trainer.learn)(remaining, callback)
+    trainer.learn(env, max(0, iterations - trainer.iteration), callback)
     bar.close()
     return last
-
-
-def ppo_learn(ppo: PPO, env) -> Callable:
-    """Bind PPO.learn to an environment for train_resumable."""
-    return lambda n, callback: ppo.learn(env, n, callback)
 
 
 def team_env_steps(summaries: list[dict]) -> int:
