@@ -23,7 +23,7 @@ import os
 import shutil
 import uuid
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterable, Iterator
 
 from artifacts.manifest import MANIFEST, SUMMARY, hash_files, payload_files, read_manifest, sha256_file
 
@@ -101,12 +101,17 @@ class Artifact:
     def json(self, name: str) -> Any:
         return json.loads(self.file(name).read_text())
 
-    def npz(self, name: str) -> dict:
-        """A `.npz` payload loaded eagerly into a dict of arrays (no pickle)."""
+    def npz(self, name: str, keys: Iterable[str] | None = None) -> dict:
+        """A `.npz` payload as a dict of arrays (no pickle): all of them, or only `keys`, so a
+        reader that needs a task list does not decompress the point clouds beside it."""
         import numpy as np
 
         with np.load(self.file(name), allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
+            wanted = z.files if keys is None else list(keys)
+            missing = [k for k in wanted if k not in z.files]
+            if missing:
+                raise KeyError(f"artifact {self.key[:12]}: {name} has no arrays {missing}; it has {z.files}")
+            return {k: z[k] for k in wanted}
 
     def torch(self, name: str, map_location: str = "cpu") -> Any:
         import torch

@@ -39,7 +39,7 @@ class AutoencoderParams:
 
 def scaled_clouds(samples) -> torch.Tensor:
     """(N, 1024, 3) float32 clouds of a task-sample artifact, scaled for the networks."""
-    return torch.as_tensor(sample_arrays(samples)["cloud"].astype(np.float32) * CLOUD_SCALE)
+    return torch.as_tensor(sample_arrays(samples, "cloud")["cloud"].astype(np.float32) * CLOUD_SCALE)
 
 
 @torch.no_grad()

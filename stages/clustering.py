@@ -66,7 +66,7 @@ def cluster_tasks(x: torch.Tensor, categories: np.ndarray, p: ClusteringParams) 
 
 def run(ctx, inputs, params: ClusteringParams) -> dict:
     feats = features_of(inputs["features"])
-    categories = sample_arrays(inputs["samples"])["category"]
+    categories = sample_arrays(inputs["samples"], "category")["category"]
     x = torch.as_tensor(feats, device=ctx.device)
     centres, labels = cluster_tasks(x, categories, params)
     online = assign(x, torch.as_tensor(centres, device=ctx.device))[0].cpu().numpy()

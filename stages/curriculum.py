@@ -37,7 +37,7 @@ class CurriculumParams:
 
 def run(ctx, inputs, params: CurriculumParams) -> dict:
     feats = torch.as_tensor(features_of(inputs["features"]))
-    s = sample_arrays(inputs["samples"])
+    s = sample_arrays(inputs["samples"], "category", "object_index")
     if params.kind == "geo":
         cur = geo_curriculum(feats, params.geo)
     elif params.kind == "category":

@@ -20,10 +20,10 @@ import torch
 
 from artifacts.episodes import OBJECT_BODY, Episode, write_episode
 from sim.constants import GOAL_HEIGHT, TABLE_TOP_Z
+from sim.objects import TaskTable
 from stages.algo.actor_critic import load_policy
 from stages.algo.kmeans import assign
 from stages.envs import SIM_SOURCES, EnvParams, make_env
-from sim.objects import TaskTable
 from stages.tasks import features_of, sample_arrays, task_table
 from stages.training import team_env_steps
 from workflow.stage import Stage
@@ -155,7 +155,7 @@ def run(ctx, inputs, params: EvalParams) -> dict:
         ok = success[bounds[i]:bounds[i + 1]]
         result["success"][sp] = float(ok.mean())
         result["tasks"][sp] = int(len(ok))
-        result["per_category"][sp] = per_category(sample_arrays(inputs[f"tasks_{sp}"])["category"], ok)
+        result["per_category"][sp] = per_category(sample_arrays(inputs[f"tasks_{sp}"], "category")["category"], ok)
         ctx.log.info("%s %s success %.3f over %d tasks", params.name, sp, ok.mean(), len(ok))
     for start, ep in episodes.items():
         i = int(np.searchsorted(bounds, start, side="right")) - 1

@@ -35,7 +35,7 @@ class FeatureParams:
 @torch.no_grad()
 def encode(samples, encoder, params: FeatureParams, device: str) -> np.ndarray:
     """(N, D) float32 features of every task sample."""
-    s = sample_arrays(samples)
+    s = sample_arrays(samples, "cloud", *(("label", "robot0") if params.source == "policy" else ()))
     cloud = torch.as_tensor(s["cloud"].astype(np.float32))
     out = []
     if params.source == "autoencoder":

@@ -17,16 +17,17 @@ def object_set(dataset: Artifact) -> ObjectSet:
     return load_object_set(dataset.path)
 
 
-def sample_arrays(samples: Artifact) -> dict[str, np.ndarray]:
-    """The task-sample arrays (object_index, pose_index, yaw, cloud, label, robot0, ...)."""
-    return samples.npz("tasks.npz")
+def sample_arrays(samples: Artifact, *keys: str) -> dict[str, np.ndarray]:
+    """Task-sample arrays by name (object_index, pose_index, yaw, category, cloud, label, robot0);
+    name only what you need: the clouds are most of the file."""
+    return samples.npz("tasks.npz", keys or None)
 
 
 def task_table(samples: Artifact, rest_poses: Artifact, features: np.ndarray | None = None,
                indices: np.ndarray | None = None) -> TaskTable:
     """A TaskTable of the sampled tasks `indices` (all if None) with geometry features `features`."""
-    s = sample_arrays(samples)
-    poses = rest_poses.npz("rest_poses.npz")
+    s = sample_arrays(samples, "object_index", "pose_index", "yaw")
+    poses = rest_poses.npz("rest_poses.npz", ("quat", "z"))
     idx = np.arange(len(s["object_index"])) if indices is None else np.asarray(indices, np.int64)
     if len(idx) == 0:
         raise ValueError(f"task list of {samples.key[:12]} selects no tasks; check the curriculum or cluster sizes")

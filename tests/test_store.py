@@ -47,6 +47,23 @@ def test_publish_is_complete_and_verified(tmp_path):
     assert store.resolve("ab00") == key
 
 
+def test_npz_reads_all_or_only_the_named_arrays(tmp_path):
+    import io
+
+    import numpy as np
+
+    buf = io.BytesIO()
+    np.savez(buf, small=np.arange(3), big=np.zeros((4, 5)))
+    store = Store(tmp_path)
+    key = "cd" + "0" * 62
+    _publish(store, key, {"t.npz": buf.getvalue()})
+    art = store.open(key)
+    assert set(art.npz("t.npz")) == {"small", "big"}
+    assert list(art.npz("t.npz", ["small"])) == ["small"]
+    with pytest.raises(KeyError, match="missing"):
+        art.npz("t.npz", ["missing"])
+
+
 def test_dir_without_manifest_is_a_miss(tmp_path):
     store = Store(tmp_path)
     key = "cd" + "1" * 62
