@@ -68,15 +68,15 @@ def new_student(kind: str, teacher: ActorCritic, dims: dict[str, int], p: Distil
 def run(ctx, inputs, params: DistillParams) -> dict:
     torch.manual_seed(params.seed)
     teachers = [load_policy(a, ctx.device).eval() for a in inputs["teachers"]]
-    n_tasks = len(features_of(inputs["features"]))
+    feats = features_of(inputs["features"])
     if len(teachers) > 1:
         owner = inputs["clusters"].npz("clusters.npz")["assignment"]
         if owner.max() >= len(teachers):
             raise ValueError(f"distill: tasks are assigned to {owner.max() + 1} clusters but {len(teachers)} teachers were given")
     else:
-        owner = np.zeros(n_tasks, np.int64)
+        owner = np.zeros(len(feats), np.int64)
     init = inputs.get("init")
-    tasks = task_table(inputs["samples"], inputs["rest_poses"], features_of(inputs["features"]))
+    tasks = task_table(inputs["samples"], inputs["rest_poses"], feats)
     student = load_policy(init, ctx.device) if init is not None else None
     vision = any(t.backbone is not None for t in teachers) or (student.backbone is not None if student else
                                                                params.student == "vision")

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
-
-from pathlib import Path
 
 from artifacts.store import Artifact
 from sim.env import EnvConfig, GraspEnv
