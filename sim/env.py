@@ -244,7 +244,8 @@ class GraspEnv:
         terms = self.compute_reward_terms(a)
         obj_pos = self.body_q[:, self.scene.object_body, :3] - self.table_centre
         reward = total_reward(self.cfg.reward, terms)
-        finite = torch.isfinite(self.joint_q).all(1) & torch.isfinite(self.joint_qd).all(1) & torch.isfinite(reward)
+        finite = (torch.isfinite(self.joint_q).all(1) & torch.isfinite(self.joint_qd).all(1) & torch.isfinite(reward)
+                  & torch.isfinite(self.body_qd).flatten(1).all(1) & torch.isfinite(self.tip_force).flatten(1).all(1))
         reached = (obj_pos - self.goal).norm(dim=-1) <= self.cfg.reward.success_radius
         self.success |= reached & finite
         timeout = self.progress >= self.cfg.episode_length
@@ -372,6 +373,7 @@ class GraspEnv:
             self.target.copy_(torch.where(m, self.default_q.expand(W, -1), self.target))
             art_mask = wp.from_torch(mask[self._art_world].contiguous())
             newton.eval_fk(self.model, self.states[0].joint_q, self.states[0].joint_qd, self.states[0], mask=art_mask)
+        self.tip_force.masked_fill_(mask[:, None, None], 0.0)   # the sensor's last reading (NaN after a blow-up)
         self.progress.masked_fill_(new_task & mask, 0)
         self.success &= ~mask
         self.prev_action.masked_fill_(m, 0.0)

@@ -80,7 +80,8 @@ def run(ctx, inputs, params: DistillParams) -> dict:
     student = load_policy(init, ctx.device) if init is not None else None
     vision = any(t.backbone is not None for t in teachers) or (student.backbone is not None if student else
                                                                params.student == "vision")
-    env = make_env(inputs["dataset"], tasks, params.env, ctx.device, point_cloud=vision, seed=params.seed)
+    env = make_env(inputs["dataset"], tasks, params.env, ctx.device, point_cloud=vision, seed=params.seed,
+                   stagger=True)
     if student is None:
         student = new_student(params.student, teachers[0], obs_dims(env.reset()), params)
     if student.backbone is not None:

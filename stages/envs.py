@@ -38,13 +38,16 @@ class EnvParams:
 
 
 def make_env(dataset: Artifact, tasks: TaskTable, params: EnvParams, device: str,
-             point_cloud: bool = False, seed: int = 0, num_worlds: int | None = None) -> GraspEnv:
-    """A GraspEnv over the objects `tasks` uses (a subset of the dataset's) that draws from `tasks`."""
+             point_cloud: bool = False, seed: int = 0, num_worlds: int | None = None, stagger: bool = False) -> GraspEnv:
+    """A GraspEnv over the objects `tasks` uses (a subset of the dataset's) that draws from `tasks`.
+    `stagger` starts the first episodes at random progress (training: every rollout then sees finished
+    episodes and resets spread out; evaluation and sampling keep it off)."""
     objects = object_set(dataset)
     used = np.unique(tasks.object_index)
     subset = ObjectSet([objects.objects[i] for i in used])
     tasks = replace(tasks, object_index=np.searchsorted(used, tasks.object_index))
     cfg = EnvConfig(num_worlds=num_worlds or params.num_worlds, device=device, point_cloud=point_cloud,
                     episode_length=params.episode_length, substeps=params.substeps,
-                    solver_iterations=params.solver_iterations, seed=seed)
+                    solver_iterations=params.solver_iterations, seed=seed,
+                    stagger_first_episode=stagger)
     return GraspEnv(cfg, subset, tasks)

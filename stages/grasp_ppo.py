@@ -82,7 +82,8 @@ def _train(ctx, inputs, params: GraspPPOParams, indices: np.ndarray, extra: dict
     init = inputs.get("init")
     ac = load_policy(init, ctx.device) if init is not None else None
     vision = ac is not None and ac.backbone is not None
-    env = make_env(inputs["dataset"], tasks, params.env, ctx.device, point_cloud=vision, seed=params.seed)
+    env = make_env(inputs["dataset"], tasks, params.env, ctx.device, point_cloud=vision, seed=params.seed,
+                   stagger=True)
     if ac is None:
         ac = new_state_policy(env, params.policy).to(ctx.device)
     if vision and params.freeze_backbone:

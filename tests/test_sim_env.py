@@ -134,9 +134,12 @@ def test_nonfinite_world_is_reset_and_counted_without_touching_the_others():
     for _ in range(3):
         env.step(torch.zeros(3, 24))
     env.joint_qd[1, 7] = float("nan")                       # world 1 blows up
-    _, reward, done, info = env.step(torch.zeros(3, 24))
+    step = env._simulate
+    env._simulate = lambda: (step(), env.tip_force[1].fill_(float("nan")))   # and so does its contact sensor
+    obs, reward, done, info = env.step(torch.zeros(3, 24))
     assert int(info["nonfinite_resets"]) == 1 and done.tolist() == [False, True, False]
     assert torch.isfinite(env.joint_q).all() and torch.isfinite(reward).all()
+    assert all(torch.isfinite(v.float()).all() for v in obs.values())    # no NaN reaches a policy's input
     hand = env.scene.hand.coord_count
     assert torch.equal(env.joint_q[1, :hand], env.default_q[:hand])       # world 1 restarted its task
     assert not torch.equal(env.joint_q[0, :hand], env.default_q[:hand])   # the others stepped on
