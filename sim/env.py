@@ -63,6 +63,10 @@ class EnvConfig:
     """The root target stays within this many steps' travel of the current root pose."""
     stagger_first_episode: bool = False
     """Start the first episodes at random progress (the reference's random_time) to spread resets."""
+    stagger_period: int = 8
+    """Staggered starts are multiples of this many steps, so timeouts come in batches every
+    stagger_period steps: each batch's object swap re-derives the solver's model constants for all
+    worlds (notify_model_changed costs about a third of a physics step), paid once per batch."""
     seed: int = 0
     """Task sampling seed."""
     hand: MJCFHand | None = None
@@ -81,6 +85,8 @@ class EnvConfig:
             raise ValueError(f"EnvConfig.substeps must be even and >= 2, got {self.substeps}")
         if self.num_worlds < 1:
             raise ValueError(f"EnvConfig.num_worlds must be >= 1, got {self.num_worlds}")
+        if self.stagger_period < 1:
+            raise ValueError(f"EnvConfig.stagger_period must be >= 1, got {self.stagger_period}")
 
 
 @wp.kernel
@@ -226,7 +232,9 @@ class GraspEnv:
         self._reset_worlds(self._all, new_task=self._all, any_new=True, task_ids=task_ids)
         self._clock = np.zeros(self.num_worlds, np.int64)
         if self.cfg.stagger_first_episode:
-            self._clock = np.random.default_rng(self.cfg.seed).integers(0, self.cfg.episode_length, self.num_worlds)
+            k = self.cfg.stagger_period
+            slots = max(self.cfg.episode_length // k, 1)
+            self._clock = np.random.default_rng(self.cfg.seed).integers(0, slots, self.num_worlds) * k
         self.progress.copy_(torch.from_numpy(self._clock))
         return self._observe()
 

@@ -170,3 +170,19 @@ def test_load_object_set_reads_the_dataset_artifact_layout(tmp_path):
     (tmp_path / "pieces.npz").unlink()
     with pytest.raises(FileNotFoundError, match="pieces.npz"):
         load_object_set(tmp_path)
+
+
+def test_staggered_starts_time_out_in_batches_every_stagger_period_steps():
+    objs = _objects()
+    env = _env(objs, TaskTable.upright(objs), worlds=6, episode_length=12, stagger_first_episode=True,
+               stagger_period=4, seed=3)
+    assert len(set(env.progress.tolist())) > 1 and all(p % 4 == 0 for p in env.progress.tolist())
+    timed_out_at, count = [], 0
+    for t in range(1, 13):
+        _, _, done, info = env.step(torch.zeros(6, 24))
+        if info["time_outs"].any():
+            timed_out_at.append(t)
+        count += int(info["time_outs"].sum())
+        assert torch.equal(done, info["time_outs"])
+    assert len(timed_out_at) > 1 and all(t % 4 == 0 for t in timed_out_at)   # object swaps only every 4th step
+    assert count == 6                                                         # each world timed out once
