@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> None:
     ac = new_state_policy(env, PolicyParams(hidden=tuple(a.hidden), init_std=a.init_std)).to(env.device)
     ppo = PPO(ac, PPOConfig(), env.device)
     meter = TermMeter(env)
-    cols = ["iter", "env_steps", "reward", *TERMS, "rise", "gate", "success", "std", "sps"]
+    cols = ["iter", "env_steps", "reward", *TERMS, "rise", "gate", "success", "std", "lr", "kl", "v_loss", "sps"]
     print(f"device {env.device}  worlds {a.worlds}  objects {len(objs)}  hidden {a.hidden}")
     print(" ".join(f"{c:>10}" for c in cols))
     succ: list[float] = []
@@ -94,7 +94,8 @@ def main(argv: list[str] | None = None) -> None:
         if it % a.every == 0 or it == a.iterations:
             m = meter.read()
             row = [it, ppo.env_steps, m["reward"], *(m[t] for t in TERMS), m["rise"], m["gate"],
-                   float(np.mean(succ)) if succ else float("nan"), s["action_std"],
+                   float(np.mean(succ)) if succ else float("nan"), s["action_std"], s["lr"], s.get("kl", float("nan")),
+                   s.get("loss/value", float("nan")),
                    ppo.env_steps / (time.perf_counter() - t0)]
             print(" ".join(f"{v:>10}" if isinstance(v, int) else f"{v:>10.4f}" for v in row), flush=True)
             succ = []

@@ -29,7 +29,8 @@ def test_ppo_solves_reach(seed):
     # standing still returns about -40 per 40-step episode, the optimum about -4
     best = max(h["return"] for h in history[-5:])
     assert best > -7.5, [round(h["return"], 2) for h in history]
-    assert last["success_rate"] > 0.9
+    recent = [h["success_rate"] for h in history[-5:]]    # a dozen episodes end per iteration: average a few
+    assert sum(recent) / len(recent) > 0.9, recent
     assert last["env_steps"] == 40 * 8 * 128
     assert all(math.isfinite(h[k]) for h in history for k in ("loss/value", "loss/surrogate", "kl", "lr"))
 
@@ -66,3 +67,19 @@ def test_resume_is_exact():
         assert ra[k] == rb[k], k
     for (k, p), q in zip(a.ac.state_dict().items(), b.ac.state_dict().values()):
         assert torch.equal(p, q), k
+
+
+def test_update_with_zero_lr_reports_zero_kl_with_normalised_observations():
+    """The stored rollout means and the update's means see the same normaliser statistics, so a step
+    that cannot move the policy (lr 0) measures KL 0 and ratio 1 (a drifting normaliser made the
+    adaptive schedule read a KL of ~0.02 at any lr and drive lr to its floor)."""
+    env = PointMassReach(64, seed=0)
+    ppo = make_ppo(env, 0)
+    ppo.learn(env, 10)                                           # a policy whose means depend on its inputs
+    ppo.cfg = PPOConfig(lr=0.0, schedule="fixed", num_epochs=1, num_minibatches=1)
+    for g in ppo.optimizer.param_groups:
+        g["lr"] = 0.0
+    history = []
+    ppo.learn(env, 3, history.append)
+    assert all(abs(h["kl"]) < 1e-6 for h in history), [h["kl"] for h in history]
+    assert float(ppo.ac.actor_spec.normalizer.count) > 13 * 8 * 64        # the statistics still learn

@@ -58,7 +58,7 @@ class DAggerConfig:
     action_noise: float = 0.0
     """Std of Gaussian noise added to the student's mean action in rollouts (0: the mean, as the reference)."""
     update_normalizer: bool = True
-    """Update the student's running obs statistics from rollouts (if it normalises)."""
+    """Fold each rollout into the student's running obs statistics after its update (if it normalises)."""
     tf32: bool = True
     """Updates on CUDA use TF32 matmuls (fp32 accumulate; several times faster on the paper's networks)."""
     task_obs: str = "task_id"
@@ -117,8 +117,7 @@ class DAgger(OnPolicyLearner):
     def rollout(self, env: VecEnv) -> tuple[Rollout, Tensor]:
         """Collect num_steps, labelling every step; returns the buffer and the value targets (T, W)."""
         buf, self.obs, last_value = collect(env, self.ac, self.obs, self.cfg.num_steps, self.cfg.gamma,
-                                            self.stats, self._act_fn(), self.teacher_actions,
-                                            self.cfg.update_normalizer)
+                                            self.stats, self._act_fn(), self.teacher_actions)
         returns = gae(buf.rewards, buf.values, buf.dones, last_value, self.cfg.gamma, self.cfg.lam) + buf.values
         return buf, returns
 

@@ -68,6 +68,8 @@ class OnPolicyLearner:
             t1 = time.perf_counter()
             with tf32_matmuls(self.cfg.tf32):
                 stats.update(self.update(buf, targets))
+            if self.cfg.update_normalizer:
+                self.ac.update_normalizer(buf.flat_obs())   # after the update: its ratios used the rollout's statistics
             t2 = time.perf_counter()
             self.iteration += 1
             self.env_steps += self.cfg.num_steps * env.num_envs

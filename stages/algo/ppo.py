@@ -53,7 +53,7 @@ class PPOConfig:
     normalize_advantage: bool = True
     """Normalise advantages over each rollout."""
     update_normalizer: bool = True
-    """Update the policy's running obs statistics from rollouts (if it normalises)."""
+    """Fold each rollout into the policy's running obs statistics after its update (if it normalises)."""
     tf32: bool = True
     """Updates on CUDA use TF32 matmuls (fp32 accumulate; several times faster on the paper's networks)."""
 
@@ -73,8 +73,7 @@ class PPO(OnPolicyLearner):
         """Collect num_steps of sampled actions from every world; returns the buffer and advantages (T, W)."""
         std = self.ac.std.detach()
         buf, self.obs, last_value = collect(env, self.ac, self.obs, self.cfg.num_steps, self.cfg.gamma, self.stats,
-                                            lambda obs, mean, _: mean + std * torch.randn_like(mean),
-                                            update_normalizer=self.cfg.update_normalizer)
+                                            lambda obs, mean, _: mean + std * torch.randn_like(mean))
         return buf, gae(buf.rewards, buf.values, buf.dones, last_value, self.cfg.gamma, self.cfg.lam)
 
     def _set_lr(self, kl: float) -> None:

@@ -88,17 +88,17 @@ LabelFn = Callable[[Obs], Tensor]
 
 @torch.no_grad()
 def collect(env: VecEnv, ac: ActorCritic, obs: Obs, num_steps: int, gamma: float, stats: EpisodeStats,
-            act: ActionFn, label: LabelFn | None = None, update_normalizer: bool = True) -> tuple[Rollout, Obs, Tensor]:
+            act: ActionFn, label: LabelFn | None = None) -> tuple[Rollout, Obs, Tensor]:
     """Step every world num_steps times; returns the buffer, the last obs and V(last obs) (W,).
 
-    Stays on the env's device: no host syncs (statistics accumulate in `stats`).
+    Stays on the env's device: no host syncs (statistics accumulate in `stats`). The policy's
+    observation normaliser is left alone, so the stored means are exactly what the update's
+    ratios and KL compare against (the learner folds the rollout in after its update).
     """
     device = ac.log_std.device
     buf = Rollout(num_steps, obs, ac.obs_groups, env.num_actions, device)
     ac.eval()
     for t in range(num_steps):
-        if update_normalizer:
-            ac.update_normalizer(obs)
         mean, value = ac(obs)
         lab = label(obs) if label is not None else mean
         actions = act(obs, mean, lab)
