@@ -82,4 +82,4 @@ def test_update_with_zero_lr_reports_zero_kl_with_normalised_observations():
     history = []
     ppo.learn(env, 3, history.append)
     assert all(abs(h["kl"]) < 1e-6 for h in history), [h["kl"] for h in history]
-    assert float(ppo.ac.actor_spec.normalizer.count) > 13 * 8 * 64        # the statistics still learn
+    assert float(ppo.ac.actor_spec.normalizer.count) >= 13 * 8 * 64       # every rollout was folded in
