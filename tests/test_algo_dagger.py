@@ -107,8 +107,10 @@ def test_ppo_continues_from_distilled_checkpoint(distilled, tmp_path):
         PPO(ac, PPOConfig(num_epochs=2)).learn(env, 6, runs[name].append)
     first = runs["distilled"][0]["loss/value"]
     # the distilled critic already predicts the returns: no value-loss spike when PPO starts
-    assert first < 0.2 * runs["fresh"][0]["loss/value"], runs
-    assert first < 3 * history[-1]["loss/value"] + 0.05, (first, history[-1]["loss/value"])
+    assert first < 0.02 * runs["fresh"][0]["loss/value"], runs
+    # within a small factor of the distillation's own value loss (PPO samples with std 0.1 where
+    # DAgger acted on the mean, so the first returns differ a little)
+    assert first < 6 * history[-1]["loss/value"] + 0.05, (first, history[-1]["loss/value"])
     # and the policy keeps its performance through the first PPO updates (per-iteration returns
     # average ~30 episodes, so compare means)
     mean = lambda hs: sum(h["return"] for h in hs) / len(hs)
