@@ -1,17 +1,18 @@
 #!/usr/bin/env bash
 # Run (or resume) a pipeline preset on the GPU machine for at most LIMIT seconds, then copy the
 # light part of the store (manifests, run records, metrics, report, files under 2 MB) to OUT_DIR.
-# Usage: bash scripts/gpu_pipeline.sh PRESET STORE OUT_DIR [LIMIT_S]
+# Usage: bash scripts/gpu_pipeline.sh PRESET STORE OUT_DIR [LIMIT_S [--set KEY=VALUE ...]]
 set -u
 preset=${1:?usage: gpu_pipeline.sh PRESET STORE OUT_DIR [LIMIT_S]}
 store=${2:?store}
 out=${3:?out dir}
 limit=${4:-540}
+shift $(($# < 4 ? $# : 4))
 mkdir -p "$out"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$out/card.txt" 2>&1
-timeout "$limit" python3 -m workflow.cli run "$preset" --store "$store" 2>&1 \
+timeout "$limit" python3 -m workflow.cli run "$preset" --store "$store" "$@" 2>&1 \
   | grep --line-buffered -v "linesearch\|warn_overflow\|iterations limit" > "$out/run.log"
 echo "run rc ${PIPESTATUS[0]}" | tee -a "$out/run.log"
-python3 -m workflow.cli status "$preset" --store "$store" > "$out/status.txt" 2>&1
+python3 -m workflow.cli status "$preset" --store "$store" "$@" > "$out/status.txt" 2>&1
 (cd "$store" && find objects runs -type f -size -2M | tar -cf - -T -) | tar -xf - -C "$out"
 tail -n 40 "$out/status.txt"
