@@ -131,10 +131,12 @@ class DriveConfig:
     """Root slide damping [N s/m]."""
     root_linear_effort: float = 300.0
     """Root slide force limit [N]."""
-    root_angular_ke: float = 300.0
-    """Root hinge stiffness [N m/rad]."""
-    root_angular_kd: float = 15.0
-    """Root hinge damping [N m s/rad]."""
+    root_angular_ke: float = 60.0
+    """Root hinge stiffness [N m/rad]. At 300 the light hand's rotation servo rang at the 1/240 s
+    substep and swinging fingers flung objects at up to 18 m/s: 15 % of them off the table within
+    190 steps of drifting random actions, against 0 % at 60 (scripts in docs/results/README.md)."""
+    root_angular_kd: float = 6.0
+    """Root hinge damping [N m s/rad] (scaled with sqrt(ke) from 15 at 300)."""
     root_angular_effort: float = 60.0
     """Root hinge torque limit [N m]."""
     finger_ke: float = 20.0
