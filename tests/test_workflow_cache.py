@@ -127,3 +127,14 @@ def test_declaration_errors(tmp_path):
         g.node(replace(power_stage, code_version="2"), PowerParams(), label="p3", inputs={"source": src})
     with pytest.raises(FileNotFoundError, match="declares source 'no/such.py'"):
         g.node(replace(source_stage, name="other", sources=("no/such.py",)), label="x")
+
+
+def test_until_runs_what_every_pattern_needs_and_a_typo_runs_nothing_more(toy, capsys):
+    tmp, store, log, run = toy
+    cfg = write_config(tmp / "toy.toml", train={"steps": 3})
+    assert run(cfg, "--until", "source", "--until", "merge") == 0     # source matches first; merge still runs
+    assert set(run_labels(log)) == {"source", "power[0]", "power[1]", "power[2]", "merge"}
+    capsys.readouterr()
+    assert run(cfg, "--until", "train", "--until", "no_such_stage") == 0
+    assert set(run_labels(log)) == ALL - {"iter0.refine", "iter1.refine", "iter2.refine"}
+    assert "'no_such_stage' matched no node" in capsys.readouterr().out

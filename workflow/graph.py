@@ -35,11 +35,11 @@ class Pending(Exception):
 
 
 class UntilReached(Exception):
-    """Raised by `g.node` when a node matches `--until`: the build stops declaring there."""
+    """Raised by `g.node` once every `--until` pattern has matched a node: the build stops declaring there."""
 
-    def __init__(self, node: "Node"):
-        self.node = node
-        super().__init__(f"--until reached {node.name}")
+    def __init__(self, nodes: list["Node"]):
+        self.nodes = nodes
+        super().__init__(f"--until reached {', '.join(n.name for n in nodes)}")
 
 
 class StageFailed(Exception):
@@ -103,6 +103,8 @@ class Graph:
         self.force = list(force)
         self.from_ = list(from_)
         self.until = list(until)
+        self.until_hits: dict[str, Node] = {}
+        """The first node each --until pattern matched."""
         self.record = record
         self.out = out or (lambda s: print(s, flush=True))
         self.nodes: list[Node] = []
@@ -150,15 +152,33 @@ class Graph:
         self._by_name[name] = node
         self._record(node, state="pending", label=label, stage=stage.name, partition=partition, key=node.key,
                      components=comps, source_files=files)
-        if self.until and _matches(node, self.until):
-            raise UntilReached(node)
+        for p in self.until:
+            if p not in self.until_hits and _matches(node, [p]):
+                self.until_hits[p] = node
+        if self.until and len(self.until_hits) == len(self.until):
+            raise UntilReached(list(dict.fromkeys(self.until_hits.values())))
         return node
 
     # ---- resolving
     def result(self, node: Node) -> dict:
-        """The node's summary, running it and its unresolved ancestors first (status: cache only)."""
+        """The node's summary, running it and its unresolved ancestors first (status: cache only).
+        With --until matches declared, a node they do not need ends the declaring instead (the build
+        would otherwise run past them while a pattern waits for a match that may never come)."""
+        if self.until_hits and not self._needed_by_until(node):
+            raise UntilReached(list(dict.fromkeys(self.until_hits.values())))
         self._resolve([node])
         return dict(node.summary)
+
+    def _needed_by_until(self, node: Node) -> bool:
+        seen, todo = set(), list(self.until_hits.values())
+        while todo:
+            n = todo.pop()
+            if n is node:
+                return True
+            if id(n) not in seen:
+                seen.add(id(n))
+                todo.extend(n.parents())
+        return False
 
     def flush(self) -> None:
         """Resolve every declared node (status mode: report them; never raises Pending)."""
@@ -308,7 +328,7 @@ class Graph:
             self.record.set_node(n.name, **fields)
 
     def unmatched_selectors(self) -> list[str]:
-        """`--force` / `--from` patterns that matched no declared node."""
+        """`--force` / `--from` / `--until` patterns that matched no declared node."""
         return [p for p in self.force + self.from_ + self.until if not any(_matches(n, [p]) for n in self.nodes)]
 
 

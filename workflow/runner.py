@@ -13,12 +13,18 @@ from workflow.graph import Graph, Pending, StageFailed, UntilReached
 
 
 def _build(loaded: LoadedConfig, g: Graph, out: Callable[[str], None]) -> None:
-    """Declare the pipeline and resolve it; with --until, only what the first matching node needs."""
+    """Declare the pipeline and resolve it; with --until, only what the matched nodes need (the first
+    match of each pattern; declaring stops once every pattern has matched)."""
     try:
         loaded.build(loaded.cfg, g)
     except UntilReached as u:
-        g.result(u.node)
-        out(f"  --until: stopped after {u.node.name}; nodes after it were not declared")
+        for n in u.nodes:
+            g.result(n)
+        out(f"  --until: stopped after {', '.join(n.name for n in u.nodes)}; nodes after it were not declared")
+        return
+    if g.until:           # some pattern never matched: still run only what the matched ones need
+        for n in dict.fromkeys(g.until_hits.values()):
+            g.result(n)
         return
     g.flush()
 
@@ -56,7 +62,7 @@ def run_config(loaded: LoadedConfig, store: Store, *, executor: str = "serial", 
     finally:
         ex.close()
     for sel in g.unmatched_selectors():
-        out(f"  warning: --force/--from {sel!r} matched no node (stages: "
+        out(f"  warning: --force/--from/--until {sel!r} matched no node (stages: "
             f"{', '.join(sorted({n.stage.name for n in g.nodes}))})")
     counts: dict[str, int] = {}
     for n in g.nodes:

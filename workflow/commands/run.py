@@ -14,7 +14,8 @@ def _config_args(p) -> None:
     p.add_argument("--from", dest="from_", action="append", default=[], metavar="STAGE",
                    help="recompute nodes of this stage/label and everything downstream (repeatable)")
     p.add_argument("--until", action="append", default=[], metavar="LABEL",
-                   help="stop at the first node matching this stage/label glob: run only what it needs")
+                   help="run only what the first node matching this stage/label glob needs (repeatable: "
+                        "what each pattern's first match needs)")
     add_store_arg(p)
 
 
