@@ -3,7 +3,7 @@
 # light part of the store (manifests, run records, metrics, report, files under 2 MB) to OUT_DIR.
 # Usage: bash scripts/gpu_pipeline.sh PRESET STORE OUT_DIR [LIMIT_S [--set KEY=VALUE ...]]
 set -u
-preset=${1:?usage: gpu_pipeline.sh PRESET STORE OUT_DIR [LIMIT_S]}
+preset=${1:?usage: gpu_pipeline.sh PRESET STORE OUT_DIR [LIMIT_S [--set KEY=VALUE ...]]}
 store=${2:?store}
 out=${3:?out dir}
 limit=${4:-540}

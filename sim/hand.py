@@ -133,8 +133,8 @@ class DriveConfig:
     """Root slide force limit [N]."""
     root_angular_ke: float = 60.0
     """Root hinge stiffness [N m/rad]. At 300 the light hand's rotation servo rang at the 1/240 s
-    substep and swinging fingers flung objects at up to 18 m/s: 15 % of them off the table within
-    190 steps of drifting random actions, against 0 % at 60 (scripts in docs/results/README.md)."""
+    substep and the swinging hand flung objects at up to 30 m/s: 14 % of them off the table within
+    190 steps of drifting random actions, against 0 % at 60 (`python scripts/probe_ejection.py`)."""
     root_angular_kd: float = 6.0
     """Root hinge damping [N m s/rad] (scaled with sqrt(ke) from 15 at 300)."""
     root_angular_effort: float = 60.0

@@ -35,7 +35,8 @@ class Pending(Exception):
 
 
 class UntilReached(Exception):
-    """Raised by `g.node` once every `--until` pattern has matched a node: the build stops declaring there."""
+    """Raised by `g.node` once every `--until` pattern has matched a node, or by `g.result` for a node
+    the matched ones do not need: the build stops declaring there."""
 
     def __init__(self, nodes: list["Node"]):
         self.nodes = nodes
@@ -156,7 +157,7 @@ class Graph:
             if p not in self.until_hits and _matches(node, [p]):
                 self.until_hits[p] = node
         if self.until and len(self.until_hits) == len(self.until):
-            raise UntilReached(list(dict.fromkeys(self.until_hits.values())))
+            raise UntilReached(self.until_targets())
         return node
 
     # ---- resolving
@@ -165,12 +166,16 @@ class Graph:
         With --until matches declared, a node they do not need ends the declaring instead (the build
         would otherwise run past them while a pattern waits for a match that may never come)."""
         if self.until_hits and not self._needed_by_until(node):
-            raise UntilReached(list(dict.fromkeys(self.until_hits.values())))
+            raise UntilReached(self.until_targets())
         self._resolve([node])
         return dict(node.summary)
 
+    def until_targets(self) -> list[Node]:
+        """The distinct nodes the --until patterns matched, in match order."""
+        return list(dict.fromkeys(self.until_hits.values()))
+
     def _needed_by_until(self, node: Node) -> bool:
-        seen, todo = set(), list(self.until_hits.values())
+        seen, todo = set(), self.until_targets()
         while todo:
             n = todo.pop()
             if n is node:

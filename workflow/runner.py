@@ -23,7 +23,7 @@ def _build(loaded: LoadedConfig, g: Graph, out: Callable[[str], None]) -> None:
         out(f"  --until: stopped after {', '.join(n.name for n in u.nodes)}; nodes after it were not declared")
         return
     if g.until:           # some pattern never matched: still run only what the matched ones need
-        for n in dict.fromkeys(g.until_hits.values()):
+        for n in g.until_targets():
             g.result(n)
         return
     g.flush()
