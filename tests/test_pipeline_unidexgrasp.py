@@ -86,6 +86,18 @@ def test_vision_backbone_change_keeps_the_state_part_cached(smoke_store):
         {k: states[k] for k in state_part if states[k] != "hit"}
 
 
+def test_level_iterations_override_one_level_and_keep_upstream_cached(smoke_store):
+    r = workflow("status", "smoke", "--set", "level_iterations=[3]", store=smoke_store)
+    assert r.returncode == 0, r.stderr[-3000:]
+    states = node_lines(r.stdout)
+    line = next(ln for ln in r.stdout.splitlines() if ln.split()[1:2] == ["curriculum.level0"])
+    assert states["curriculum.level0"] == "pending" and "iterations" in line, line
+    upstream = ("dataset", "rest_poses", "task_samples", "autoencoder", "task_features", "curriculum", "clusters")
+    assert all(states[k] == "hit" for k in upstream), {k: states[k] for k in upstream}
+    bad = workflow("status", "smoke", "--set", "level_iterations=[0]", store=smoke_store)
+    assert bad.returncode != 0 and "level_iterations" in bad.stdout + bad.stderr
+
+
 def test_killed_specialist_resumes_and_finished_ones_are_skipped(smoke_store, tmp_path):
     store = tmp_path / "store"
     shutil.copytree(smoke_store, store)

@@ -79,10 +79,17 @@ class UniDexConfig:
     curriculum: CurriculumParams = field(default_factory=CurriculumParams)
     state_ppo: LevelParams = field(default_factory=LevelParams)
     """PPO per curriculum level (each level fine-tunes the previous)."""
+    level_iterations: list[int] = field(default_factory=list)
+    """PPO iterations of each curriculum level, overriding `state_ppo.iterations` for the levels it
+    names (the first level learns to grasp from scratch and needs the most; later ones fine-tune)."""
     gigsl: GiGSLParams = field(default_factory=GiGSLParams)
     vision: VisionParams = field(default_factory=VisionParams)
     evaluation: EvalParams = field(default_factory=EvalParams)
     report: ReportParams = field(default_factory=ReportParams)
+
+    def __post_init__(self):
+        if any(n < 1 for n in self.level_iterations):
+            raise ValueError(f"level_iterations={self.level_iterations}: each level needs >= 1 PPO iteration")
 
 
 class _Evaluations:
@@ -156,6 +163,8 @@ def build(cfg: UniDexConfig, g: Graph) -> None:
     n_levels = g.result(curriculum)["levels"]
     for level in range(n_levels):
         params = replace(cfg.state_ppo, level=level)
+        if level < len(cfg.level_iterations):
+            params = replace(params, iterations=cfg.level_iterations[level])
         inputs = {**common, "curriculum": curriculum, **({"init": policy} if policy is not None else {})}
         policy = g.node(level_stage, params, label=f"curriculum.level{level}", inputs=inputs)
         last = level == n_levels - 1
