@@ -9,6 +9,7 @@ from algo_reach_env import PointMassReach, one_thread  # noqa: F401 (autouse fix
 
 from stages.algo.actor_critic import ActorCritic, ActorCriticConfig
 from stages.algo.ppo import PPO, PPOConfig, gae
+from stages.algo.rollout import EpisodeStats
 from stages.algo.vecenv import obs_dims
 
 
@@ -83,3 +84,14 @@ def test_update_with_zero_lr_reports_zero_kl_with_normalised_observations():
     ppo.learn(env, 3, history.append)
     assert all(abs(h["kl"]) < 1e-6 for h in history), [h["kl"] for h in history]
     assert float(ppo.ac.actor_spec.normalizer.count) >= 13 * 8 * 64       # every rollout was folded in
+
+
+def test_episode_stats_average_each_reward_term_per_world_step():
+    stats = EpisodeStats(2, "cpu")
+    done = torch.tensor([False, True])
+    stats.add(torch.tensor([1.0, 2.0]), done, {"reward/reach": torch.tensor([-1.0, -3.0]), "success": done})
+    stats.add(torch.tensor([1.0, 2.0]), ~done, {"reward/reach": torch.tensor([0.0, -4.0])})
+    s = stats.read()
+    assert s["reward/reach"] == -2.0 and "success" not in s
+    assert s["return"] == 2.0 and s["episodes"] == 2
+    assert "reward/reach" not in stats.read()  # read() starts a new interval

@@ -50,7 +50,8 @@ class Rollout:
 
 
 class EpisodeStats:
-    """Per-world running returns and on-device sums over finished episodes (no host sync until read)."""
+    """Per-world running returns and on-device sums over finished episodes (no host sync until read),
+    plus the per-step mean of every `reward/<term>` the env's info carries (what the reward is made of)."""
 
     def __init__(self, W: int, device):
         self.ret = torch.zeros(W, device=device)
@@ -60,6 +61,8 @@ class EpisodeStats:
         device = device or self.ret.device
         self.ret_sum, self.count = torch.zeros((), device=device), torch.zeros((), device=device)
         self.succ_sum, self.succ_count = torch.zeros((), device=device), torch.zeros((), device=device)
+        self.terms: dict[str, Tensor] = {}
+        self.steps = 0
 
     def add(self, reward: Tensor, done: Tensor, info: dict) -> None:
         self.ret += reward
@@ -70,14 +73,22 @@ class EpisodeStats:
         if "episode_success" in info:
             self.succ_sum += (info["episode_success"].float() * d).sum()
             self.succ_count += d.sum()
+        for k, v in info.items():
+            if k.startswith("reward/"):
+                self.terms[k] = self.terms.get(k, 0.0) + v.float().mean()
+        self.steps += 1
 
     def read(self) -> dict:
-        """Mean return and success rate of episodes finished since the last read (NaN if none)."""
-        s = torch.stack([self.ret_sum, self.count, self.succ_sum, self.succ_count]).cpu().tolist()
+        """Mean return and success rate of episodes finished since the last read (NaN if none), and
+        `reward/<term>`: each term's mean per world-step since the last read."""
+        names = sorted(self.terms)
+        s = torch.stack([self.ret_sum, self.count, self.succ_sum, self.succ_count,
+                         *[self.terms[k] for k in names]]).cpu().tolist()
+        steps = max(self.steps, 1)
         self.zero()
         nan = float("nan")
         return {"return": s[0] / s[1] if s[1] else nan, "episodes": int(s[1]),
-                "success_rate": s[2] / s[3] if s[3] else nan}
+                "success_rate": s[2] / s[3] if s[3] else nan, **{k: v / steps for k, v in zip(names, s[4:])}}
 
 
 ActionFn = Callable[[Obs, Tensor, Tensor], Tensor]
