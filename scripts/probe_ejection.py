@@ -35,7 +35,7 @@ def run(ke: float, worlds: int, steps: int, device: str | None) -> dict:
         a[:, 6:] = 0.0
         env.step(a)
         peak = torch.maximum(peak, env.body_qd[:, env.scene.object_body, :3].norm(dim=-1))
-    z = env.body_q[:, env.scene.object_body, 2] - env.table_centre[2] - env.task_z[env.task_id]
+    z = env.keypoints()["rise"]
     return {"ke": ke, "kd": drive.root_angular_kd, "off": float((z < -0.1).float().mean()),
             "median": float(peak.median()), "p90": float(peak.quantile(0.9)), "max": float(peak.max())}
 

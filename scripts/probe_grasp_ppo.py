@@ -45,9 +45,7 @@ class TermMeter:
         obs, rew, done, info = self.inner(actions)
         for t in TERMS:
             self._add(t, info[f"reward/{t}"])
-        e = self.env
-        obj_z = e.body_q[:, e.scene.object_body, 2] - e.table_centre[2]
-        self._add("rise", obj_z - e.task_z[e.task_id])
+        self._add("rise", self.env.keypoints()["rise"])
         self._add("gate", (info["reward/move"] != 0).float())
         self._add("reward", rew)
         self.n += 1

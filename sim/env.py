@@ -7,6 +7,8 @@ the Newton state; there is no per-world Python loop and no host synchronisation 
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -385,6 +387,27 @@ class GraspEnv:
         self.progress.masked_fill_(new_task & mask, 0)
         self.success &= ~mask
         self.prev_action.masked_fill_(m, 0.0)
+
+    # ---------------------------------------------------------------- scripting and probes
+    def finger_actions(self, pose_deg: dict[str, float]) -> torch.Tensor:
+        """(18,) finger actions whose targets are `pose_deg` (finger DoF name -> degrees; others 0)."""
+        names = [self.scene.hand.dof_names[i] for i in self.scene.hand.actuated[6:]]
+        unknown = set(pose_deg) - set(names)
+        if unknown:
+            raise ValueError(f"finger_actions: unknown finger DoFs {sorted(unknown)}; the hand has {names}")
+        q = torch.zeros(18, device=self.device)
+        for k, v in pose_deg.items():
+            q[names.index(k)] = math.radians(v)
+        lo, hi = self.act_lower[6:], self.act_upper[6:]
+        return (2 * (q - lo) / (hi - lo) - 1).clamp(-1, 1)
+
+    @_on_env_stream
+    def keypoints(self) -> dict[str, torch.Tensor]:
+        """The reward's points, table-top-centre frame [m]: obj_pos (W, 3), palm_pos (W, 3), tip_pos
+        (W, 5, 3), and rise (W,), the object's height over its task's rest height."""
+        st = self._state()
+        return {"obj_pos": st["obj_pos"], "palm_pos": st["palm_pos"], "tip_pos": st["tip_pos"],
+                "rise": st["obj_pos"][:, 2] - self.task_z[self.task_id]}
 
     # ---------------------------------------------------------------- recording
     def describe_bodies(self, world: int = 0) -> list[dict]:

@@ -115,6 +115,9 @@ TIP_OFFSET = 0.02
 PALM_POINT = (0.08, 0.0, -0.02)
 """Palm-centre point in the hand frame (the reference's +0.08 along the fingers, 0.02 palm-side)."""
 
+POWER_GRASP_DEG = {"FFJ3": 60, "FFJ2": 60, "MFJ3": 60, "MFJ2": 60, "RFJ3": 60, "RFJ2": 60, "LFJ3": 60, "LFJ2": 60,
+                   "THJ5": 60, "THJ4": 70}
+"""A closed power grasp of the built-in hand [deg] (J1 follows J2; the rest at 0): scripted grasps' target."""
 ROOT_LINEAR_LIMITS = ((-0.35, 0.35), (-0.35, 0.35), (-0.25, 0.35))
 """Root slide limits [m] about the initial root position, x/y/z."""
 ROOT_ANGULAR_LIMITS = ((-_D(100), _D(100)), (-_D(100), _D(100)), (-math.pi, math.pi))

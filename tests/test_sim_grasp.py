@@ -2,29 +2,13 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import torch
 import trimesh
 
 from sim import EnvConfig, GraspEnv, ObjectSet, TaskTable
 from sim.constants import TABLE_TOP_Z
-
-CLOSED = {"FFJ3": 60, "FFJ2": 60, "MFJ3": 60, "MFJ2": 60, "RFJ3": 60, "RFJ2": 60, "LFJ3": 60, "LFJ2": 60,
-          "THJ5": 60, "THJ4": 70}
-"""Closed-hand finger targets [deg] (J1 follows J2); all other finger joints at 0."""
-
-
-def _finger_actions(env: GraspEnv, pose: dict[str, float]) -> torch.Tensor:
-    """(18,) actions giving the finger joint targets `pose` (degrees)."""
-    h = env.scene.hand
-    names = [h.dof_names[i] for i in h.actuated[6:]]
-    q = torch.zeros(18)
-    for k, v in pose.items():
-        q[names.index(k)] = math.radians(v)
-    lo, hi = env.act_lower[6:], env.act_upper[6:]
-    return (2 * (q - lo) / (hi - lo) - 1).clamp(-1, 1)
+from sim.hand import POWER_GRASP_DEG
 
 
 def _script(step: int, open_a: torch.Tensor, closed_a: torch.Tensor, close: bool) -> torch.Tensor:
@@ -48,7 +32,7 @@ def test_scripted_grasp_lifts_box_and_sphere_and_open_hand_does_not():
                                   "sphere": trimesh.creation.icosphere(3, 0.03)})
     env = GraspEnv(EnvConfig(num_worlds=4, device="cpu"), objs, TaskTable.upright(objs))
     env.reset(task_ids=torch.tensor([0, 1, 0, 1]))         # worlds 0, 1 close the hand; 2, 3 keep it open
-    open_a, closed_a = _finger_actions(env, {}), _finger_actions(env, CLOSED)
+    open_a, closed_a = env.finger_actions({}), env.finger_actions(POWER_GRASP_DEG)
     top = np.zeros(4)
     for k in range(env.cfg.episode_length - 1):
         a = torch.stack([_script(k, open_a, closed_a, close=w < 2) for w in range(4)])

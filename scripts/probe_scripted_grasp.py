@@ -1,0 +1,100 @@
+"""Can this hand lift a dataset's objects at all? A scripted top-down power grasp on each object.
+
+    python scripts/probe_scripted_grasp.py DATASET_DIR REST_POSES_DIR [--objects 40] [--split train] [--device cuda]
+
+Each world holds one object in its most frequent rest pose (yaw 0). The script servoes the palm
+point over the object centre and down to `--above` metres over it (steps 0-50), closes the thumb
+then the fingers to sim.hand.POWER_GRASP_DEG (50-80) and lifts at half the root speed (80-199).
+Prints success (the env's own test: object centre within 5 cm of the goal) and the object's peak
+rise by category and by mass. A success rate far from 0 says a policy can learn these grasps with
+this hand and these gains; objects the script cannot lift bound what RL has to discover.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sim.env import EnvConfig, GraspEnv
+from sim.hand import POWER_GRASP_DEG
+from sim.objects import ObjectSet, TaskTable, load_object_set
+
+
+def most_frequent_poses(rest_dir: Path, objects: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """(quat (N, 4), z (N,)) of each object's most often settled rest pose."""
+    r = np.load(rest_dir / "rest_poses.npz")
+    quat, z = [], []
+    for i in objects:
+        rows = np.flatnonzero(r["object_index"] == i)
+        best = rows[np.argmax(r["drops"][rows])]
+        quat.append(r["quat"][best])
+        z.append(r["z"][best])
+    return np.array(quat), np.array(z)
+
+
+def scripted_action(env: GraspEnv, t: int, open_a: torch.Tensor, closed_a: torch.Tensor, above: float) -> torch.Tensor:
+    kp = env.keypoints()
+    a = torch.zeros(env.num_worlds, 24, device=env.device)
+    step = env.cfg.root_step
+    if t < 50:
+        err = kp["obj_pos"] - kp["palm_pos"]
+        err[:, 2] += above
+        a[:, :3] = (err / step).clamp(-1, 1)
+    elif t >= 80:
+        a[:, 2] = 0.5
+    w = torch.zeros(18, device=env.device)
+    w[:] = min(1.0, max(0.0, (t - 55) / 25))
+    w[-5:] = min(1.0, max(0.0, (t - 50) / 20))
+    a[:, 6:] = open_a + (closed_a - open_a) * w
+    return a
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("dataset", type=Path)
+    p.add_argument("rest_poses", type=Path)
+    p.add_argument("--objects", type=int, default=40)
+    p.add_argument("--split", default="train")
+    p.add_argument("--above", type=float, default=0.02, help="palm point target height over the object centre [m]")
+    p.add_argument("--njmax", type=int, default=EnvConfig.njmax, help="constraint rows per world")
+    p.add_argument("--device", default=None)
+    a = p.parse_args(argv)
+    meta = json.loads((a.dataset / "objects.json").read_text())
+    posed = set(np.load(a.rest_poses / "rest_poses.npz")["object_index"].tolist())
+    chosen = [i for i, o in enumerate(meta) if o["split"] == a.split and i in posed][:a.objects]
+    objs = load_object_set(a.dataset)
+    subset = ObjectSet([objs.objects[i] for i in chosen])
+    quat, z = most_frequent_poses(a.rest_poses, chosen)
+    tasks = TaskTable(np.arange(len(chosen)), quat, z, np.zeros(len(chosen)))
+    env = GraspEnv(EnvConfig(num_worlds=len(chosen), device=a.device, njmax=a.njmax), subset, tasks)
+    env.reset(task_ids=torch.arange(len(chosen), device=env.device))
+    open_a, closed_a = env.finger_actions({}), env.finger_actions(POWER_GRASP_DEG)
+    peak = torch.full((len(chosen),), -1.0, device=env.device)
+    overflow = 0
+    for t in range(env.cfg.episode_length - 1):
+        _, _, _, info = env.step(scripted_action(env, t, open_a, closed_a, a.above))
+        peak = torch.maximum(peak, env.keypoints()["rise"])
+        overflow += int(info["contact_overflow"])
+    success, peak = info["success"].cpu().numpy(), peak.cpu().numpy()
+    groups: dict[str, list[int]] = defaultdict(list)
+    for k, i in enumerate(chosen):
+        groups[meta[i]["category"]].append(k)
+    mass = np.array([meta[i]["mass"] for i in chosen])
+    for k, lo_hi in enumerate([(0, 0.1), (0.1, 0.3), (0.3, 1.0), (1.0, np.inf)]):
+        groups[f"mass {lo_hi[0]}-{lo_hi[1]} kg"] = list(np.flatnonzero((mass >= lo_hi[0]) & (mass < lo_hi[1])))
+    print(f"| group | objects | success | median peak rise m |\n|---|---|---|---|")
+    for name in sorted(groups, key=lambda g: (g.startswith("mass"), g)):
+        ks = groups[name]
+        if ks:
+            print(f"| {name} | {len(ks)} | {success[ks].mean():.2f} | {np.median(peak[ks]):.3f} |")
+    print(f"| **all** | {len(chosen)} | {success.mean():.2f} | {np.median(peak):.3f} |")
+    print(f"\nsteps with a solver buffer overflow (njmax {a.njmax}): {overflow} of {env.cfg.episode_length - 1}")
+
+
+if __name__ == "__main__":
+    main()
