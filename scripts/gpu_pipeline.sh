@@ -2,7 +2,14 @@
 # Run (or resume) a pipeline preset on the GPU machine for at most LIMIT seconds, then copy the
 # light part of the store (manifests, run records, metrics, report, files under 2 MB) to OUT_DIR.
 # Usage: bash scripts/gpu_pipeline.sh PRESET STORE OUT_DIR [LIMIT_S [--set KEY=VALUE ...]]
+# The GPU bundle (../shared/gpu) lacks manifold3d, which the pipeline imports (mesh booleans); fetch
+# its wheel here once and carry `.whl` in the device call, this script installs it:
+#   pip download manifold3d==3.5.4 --python-version 3.12 --only-binary=:all: --no-deps \
+#       --platform manylinux_2_28_x86_64 -d .whl
 set -u
+if compgen -G ".whl/*.whl" > /dev/null; then
+  pip install -q --no-deps --target /tmp/site .whl/*.whl
+fi
 preset=${1:?usage: gpu_pipeline.sh PRESET STORE OUT_DIR [LIMIT_S [--set KEY=VALUE ...]]}
 store=${2:?store}
 out=${3:?out dir}
