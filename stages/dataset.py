@@ -189,4 +189,5 @@ dataset_stage = Stage(
     code_version="1",
     sources=["stages/dataset.py", "stages/objects/"],
     run=run_dataset,
+    packages=("trimesh", "manifold3d", "coacd"),
 )

@@ -19,6 +19,7 @@ import numpy as np
 from sim.constants import TABLE_TOP_Z
 from stages.objects.artifact import Dataset, read_dataset, save_npz
 from stages.objects.drop import DropBatch, DropSim, place, quat_to_matrix, random_quats
+from workflow.keys import PHYSICS_PACKAGES
 from workflow.stage import Stage
 
 
@@ -204,4 +205,5 @@ rest_poses_stage = Stage(
     sources=["stages/rest_poses.py", "stages/objects/drop.py", "stages/objects/artifact.py", "sim/constants.py"],
     run=run_rest_poses,
     gpu=True,
+    packages=PHYSICS_PACKAGES,
 )

@@ -138,3 +138,34 @@ def test_until_runs_what_every_pattern_needs_and_a_typo_runs_nothing_more(toy, c
     assert run(cfg, "--until", "train", "--until", "no_such_stage") == 0
     assert set(run_labels(log)) == ALL - {"iter0.refine", "iter1.refine", "iter2.refine"}
     assert "'no_such_stage' matched no node" in capsys.readouterr().out
+
+
+def test_key_holds_the_releases_of_the_stage_packages_only(monkeypatch):
+    """A CPU and a CUDA build of one release share keys (a store moves from a CPU machine to a GPU
+    one); a new release changes only the keys of stages that name the package."""
+    from dataclasses import dataclass
+
+    from workflow import keys
+    from workflow.stage import Stage
+
+    @dataclass
+    class P:
+        n: int = 1
+
+    installed = {"torch": "2.13.0+cpu", "trimesh": "4.0.0", "warp-lang": "1.19.0", "newton": "1.8.0",
+                 "mujoco-warp": "3.17.0"}
+    monkeypatch.setattr(keys, "installed_version", lambda name: installed.get(name, "not installed"))
+    mesh = Stage("mesh", P, run=lambda ctx, inputs, p: {}, packages=("trimesh",))
+    learn = Stage("learn", P, run=lambda ctx, inputs, p: {})
+
+    def key(stage: Stage) -> str:
+        return keys.cache_key(keys.key_components(stage, P(), None, {}, {}))
+
+    before = {s.name: key(s) for s in (mesh, learn)}
+    installed["torch"] = "2.13.0+cu130"
+    assert {s.name: key(s) for s in (mesh, learn)} == before
+    installed["torch"] = "2.14.0"
+    assert key(mesh) == before["mesh"] and key(learn) != before["learn"]
+    old = keys.key_components(learn, P(), None, {}, {})
+    installed["torch"] = "2.15.0"
+    assert "torch 2.14.0 -> 2.15.0" in keys.explain_change(old, keys.key_components(learn, P(), None, {}, {}))

@@ -24,6 +24,7 @@ from artifacts.manifest import METRICS, METRICS_SUMMARY, MANIFEST, SUMMARY
 from artifacts.metrics import MetricsWriter, read_metrics, summarize
 from artifacts.runs import now_iso
 from artifacts.store import Store
+from workflow.keys import DEFAULT_PACKAGES, package_versions
 from workflow.stage import Stage, StageContext
 
 RESERVED = (MANIFEST, SUMMARY, METRICS, METRICS_SUMMARY)
@@ -157,7 +158,8 @@ def _compute(store: Store, task: Task) -> Outcome:
     store.publish(task.key, staging, {
         "stage": stage.name, "partition": task.partition, "label": task.label,
         "code_version": c["code_version"], "sources_hash": c["sources_hash"], "params": c["params"],
-        "inputs": task.inputs, "versions": c["versions"], "started": started, "finished": now_iso(),
+        "inputs": task.inputs,
+        "versions": package_versions(tuple(dict.fromkeys(DEFAULT_PACKAGES + stage.packages)), release_only=False), "started": started, "finished": now_iso(),
         "duration_s": round(duration, 3), "host": socket.gethostname(),
         "python": sys.version.split()[0],
     })

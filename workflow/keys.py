@@ -2,7 +2,10 @@
 
 key = sha256 of the canonical JSON (sorted keys, no whitespace) of
 `{stage, partition, code_version, sources_hash, params, inputs, versions}` where `inputs` maps
-each input name to a key or a sorted list of keys, and `versions` holds torch / warp-lang / newton.
+each input name to a key or a sorted list of keys, and `versions` holds the releases of the
+packages the stage names (`Stage.packages`), without local build tags: torch 2.13.0+cpu and
+2.13.0+cu130 are one release, so a store built on a CPU machine is reused on a GPU one where the
+stage's packages match (the key never held the device either).
 """
 
 from __future__ import annotations
@@ -17,7 +20,10 @@ from pathlib import Path
 from typing import Any
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
-VERSIONED_PACKAGES = ("torch", "warp-lang", "newton")
+DEFAULT_PACKAGES = ("torch", "warp-lang", "newton", "mujoco-warp")
+"""Packages whose release enters a stage's key unless the stage names its own."""
+PHYSICS_PACKAGES = ("warp-lang", "newton", "mujoco-warp")
+"""What a simulation-only stage (no torch) depends on."""
 _SKIP_DIRS = {"__pycache__", ".git", ".pytest_cache"}
 _SKIP_SUFFIXES = {".pyc", ".pyo"}
 
@@ -31,15 +37,17 @@ def sha256_text(text: str) -> str:
 
 
 @functools.cache
-def package_versions() -> dict[str, str]:
-    """Installed versions of the packages whose upgrade can change a stage's result."""
-    out = {}
-    for name in VERSIONED_PACKAGES:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "not installed"
-    return out
+def installed_version(name: str) -> str:
+    """The installed version of package `name` as pip reports it ("not installed" if absent)."""
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return "not installed"
+
+
+def package_versions(names: tuple[str, ...], release_only: bool = True) -> dict[str, str]:
+    """{package: version} of `names`; `release_only` drops local build tags ("2.13.0+cpu" -> "2.13.0")."""
+    return {n: installed_version(n).split("+")[0] if release_only else installed_version(n) for n in names}
 
 
 def _source_files(path: Path) -> list[Path]:
@@ -83,7 +91,7 @@ def key_components(stage, params: Any, partition: str | None, inputs: dict[str, 
         "sources_hash": sha256_text(canonical_json(source_hashes)),
         "params": json.loads(canonical_json(params_dict(params))),  # tuples as lists, as recorded
         "inputs": {k: sorted(v) if isinstance(v, list) else v for k, v in inputs.items()},
-        "versions": package_versions(),
+        "versions": package_versions(tuple(stage.packages)),
     }
 
 

@@ -11,6 +11,7 @@ from typing import Any, Callable, Iterable
 
 from artifacts.checkpoint import Checkpointer
 from artifacts.metrics import MetricsWriter
+from workflow.keys import DEFAULT_PACKAGES
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,9 @@ class Stage:
     """Files or dirs (relative to the project root) whose contents are hashed into the key."""
     gpu: bool = False
     """Executors give it a GPU where there is one."""
+    packages: tuple[str, ...] | list[str] = DEFAULT_PACKAGES
+    """Packages whose release enters the key: those the stage's result depends on (a mesh-only
+    stage names trimesh, not torch, so a torch upgrade does not rebuild the dataset)."""
     module: str = field(default="", compare=False)
     """The module declaring the stage (found automatically); workers import the stage from it."""
 
@@ -36,6 +40,7 @@ class Stage:
         if not dataclasses.is_dataclass(self.params):
             raise TypeError(f"stage {self.name!r}: params must be a dataclass type, got {self.params!r}")
         object.__setattr__(self, "sources", tuple(self.sources))
+        object.__setattr__(self, "packages", tuple(self.packages))
         if not self.module:  # frame 0: __post_init__, 1: the dataclass __init__, 2: the declaration
             object.__setattr__(self, "module", sys._getframe(2).f_globals.get("__name__", self.run.__module__))
 
