@@ -2,10 +2,11 @@
 # Run (or resume) a pipeline preset on the GPU machine for at most LIMIT seconds, then copy the
 # light part of the store (manifests, run records, metrics, report, files under 2 MB) to OUT_DIR.
 # Usage: bash scripts/gpu_pipeline.sh PRESET STORE OUT_DIR [LIMIT_S [--set KEY=VALUE ...]]
-# The GPU bundle (../shared/gpu) lacks manifold3d, which the pipeline imports (mesh booleans); fetch
-# its wheel here once and carry `.whl` in the device call, this script installs it:
-#   pip download manifold3d==3.5.4 --python-version 3.12 --only-binary=:all: --no-deps \
-#       --platform manylinux_2_28_x86_64 -d .whl
+# The GPU bundle (../shared/gpu) lacks manifold3d (the pipeline imports it) and coacd; with both
+# installed at this machine's versions, the dataset's cache key matches there and a store built
+# here is reused. Fetch their wheels once and carry `.whl` in the device call; this script installs them:
+#   pip download manifold3d==3.5.4 coacd==1.0.14 --python-version 3.12 --only-binary=:all: --no-deps \
+#       --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 -d .whl
 set -u
 if compgen -G ".whl/*.whl" > /dev/null; then
   pip install -q --no-deps --target /tmp/site .whl/*.whl
