@@ -16,6 +16,7 @@ from typing import Callable
 
 import numpy as np
 
+from artifacts.checkpoint import Checkpointer
 from sim.constants import TABLE_TOP_Z
 from stages.objects.artifact import Dataset, read_dataset, save_npz
 from stages.objects.drop import DropBatch, DropSim, place, quat_to_matrix, random_quats
@@ -134,8 +135,22 @@ def simulate_rest_poses(ds: Dataset, object_index: np.ndarray, quat: np.ndarray,
     return motion(start, end)
 
 
-def compute_rest_poses(ds: Dataset, p: RestPoseParams, device: str, progress: Callable | None = None) -> tuple[dict, dict]:
-    """(arrays for rest_poses.npz, summary)."""
+def _resume_state(rnd: int, batch: int, todo: np.ndarray, found: dict, dropped: int, kept: int, timing: dict) -> dict:
+    """What a restart needs to skip the batches done: the round, its next batch, its objects to
+    drop, and every kept pose so far in the order it was found (dedupe keeps the first)."""
+    import torch
+
+    rows = [(i, r) for i, rs in found.items() for r in rs]
+    return {"round": rnd, "batch": batch, "todo": torch.from_numpy(np.asarray(todo, np.int64)),
+            "object": torch.tensor([i for i, _ in rows], dtype=torch.int64),
+            "pose": torch.from_numpy(np.array([r for _, r in rows], np.float64).reshape(-1, 7)),
+            "dropped": dropped, "kept": kept, "timing": timing}
+
+
+def compute_rest_poses(ds: Dataset, p: RestPoseParams, device: str, progress: Callable | None = None,
+                       checkpoint: Checkpointer | None = None) -> tuple[dict, dict]:
+    """(arrays for rest_poses.npz, summary). With `checkpoint`, the state is saved after every drop
+    batch and a restart resumes after the last saved batch (a paper-sized run spans device calls)."""
     progress = progress or (lambda x, desc=None: x)
     if p.drops_per_object < 1 or p.max_worlds < 1 or p.settle_s <= 0 or p.check_s <= 0 or p.sim.dt <= 0:
         raise ValueError(f"rest-pose params: drops_per_object ({p.drops_per_object}), max_worlds ({p.max_worlds}) "
@@ -144,8 +159,16 @@ def compute_rest_poses(ds: Dataset, p: RestPoseParams, device: str, progress: Ca
     n = len(ds.objects)
     found: dict[int, list[np.ndarray]] = {i: [] for i in range(n)}
     todo, dropped, kept = np.arange(n), 0, 0
-    timing = {"build_s": 0.0, "step_s": 0.0}
-    for rnd in range(1 + p.retries):
+    timing = {"build_s": 0.0, "step_s": 0.0, "earlier_s": 0.0}
+    first_round, first_batch = 0, 0
+    restored = checkpoint.load() if checkpoint is not None else None
+    if restored is not None:
+        st = restored[1]
+        first_round, first_batch, todo = int(st["round"]), int(st["batch"]), st["todo"].numpy()
+        for i, r in zip(st["object"].tolist(), st["pose"].numpy()):
+            found[i].append(r)
+        dropped, kept, timing = int(st["dropped"]), int(st["kept"]), dict(st["timing"])
+    for rnd in range(first_round, 1 + p.retries):
         if not len(todo):
             break
         objs = np.repeat(todo, p.drops_per_object)
@@ -156,12 +179,17 @@ def compute_rest_poses(ds: Dataset, p: RestPoseParams, device: str, progress: Ca
         # as the batch's largest object has pieces
         by_pieces = np.argsort([ds.objects[i]["n_pieces"] for i in objs], kind="stable")
         objs, start = objs[by_pieces], start[by_pieces]
-        for s in progress(range(0, len(objs), p.max_worlds), desc=f"rest poses: drop batches (round {rnd})"):
+        for b, s in enumerate(progress(range(0, len(objs), p.max_worlds), desc=f"rest poses: drop batches (round {rnd})")):
+            if rnd == first_round and b < first_batch:
+                continue                      # done before a restart (restored above)
             sl = slice(s, s + p.max_worlds)
             rest, ok = _drop_batch(ds, objs[sl], start[sl], p, device, timing)
             for w in np.flatnonzero(ok):
                 found[int(objs[sl][w])].append(rest[w])
             dropped, kept = dropped + len(rest), kept + int(ok.sum())
+            if checkpoint is not None:
+                timing_now = {**timing, "earlier_s": timing["earlier_s"] + time.perf_counter() - t0}
+                checkpoint.save(rnd * 1_000_000 + b + 1, _resume_state(rnd, b + 1, todo, found, dropped, kept, timing_now))
         todo = np.array([i for i in range(n) if not found[i]], dtype=np.int64)
     idx, quat, z, count = [], [], [], []
     for i in range(n):
@@ -181,7 +209,7 @@ def compute_rest_poses(ds: Dataset, p: RestPoseParams, device: str, progress: Ca
         "n_poses": int(len(idx)), "n_objects": n, "drops": dropped, "drops_kept": kept,
         "poses_per_object": {"min": int(per.min()), "mean": round(float(per.mean()), 2), "max": int(per.max())},
         "objects_without_pose": [ds.objects[i]["name"] for i in np.flatnonzero(per == 0)],
-        "device": device, "seconds": round(time.perf_counter() - t0, 2),
+        "device": device, "seconds": round(timing["earlier_s"] + time.perf_counter() - t0, 2),
         "build_s": round(timing["build_s"], 2), "step_s": round(timing["step_s"], 2),
         "simulated_s": p.settle_s + p.check_s + p.verify_s,
     }
@@ -190,7 +218,7 @@ def compute_rest_poses(ds: Dataset, p: RestPoseParams, device: str, progress: Ca
 
 def run_rest_poses(ctx, inputs, params: RestPoseParams) -> dict:
     ds = read_dataset(inputs["dataset"].path)
-    arrays, summary = compute_rest_poses(ds, params, ctx.device, ctx.progress)
+    arrays, summary = compute_rest_poses(ds, params, ctx.device, ctx.progress, ctx.checkpoint)
     if summary["objects_without_pose"]:
         ctx.log.warning("%d objects have no stable rest pose: %s", len(summary["objects_without_pose"]),
                         ", ".join(summary["objects_without_pose"][:20]))

@@ -53,3 +53,28 @@ def test_yaw_removed_keeps_the_up_direction():
     R0, R1 = quat_to_matrix(q), quat_to_matrix(c)
     assert np.allclose(R0[:, 2, :], R1[:, 2, :], atol=1e-9)      # same object-frame up vector
     assert np.allclose(remove_yaw(c), c, atol=1e-9)               # idempotent
+
+
+def test_a_killed_run_resumes_after_its_last_batch_with_the_same_poses(poses, tmp_path, monkeypatch):
+    import stages.rest_poses as rp
+    from artifacts.checkpoint import Checkpointer
+
+    ds, _, _ = poses
+    p = RestPoseParams(drops_per_object=2, max_worlds=4, settle_s=1.0, check_s=0.3, verify_s=0.3, retries=0)
+    whole, _ = rp.compute_rest_poses(ds, p, "cpu")
+    real, calls = rp._drop_batch, []
+
+    def dies_on_the_second_batch(*args, **kw):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt("killed")
+        return real(*args, **kw)
+
+    monkeypatch.setattr(rp, "_drop_batch", dies_on_the_second_batch)
+    ckpt = Checkpointer(tmp_path / "ckpt")
+    with pytest.raises(KeyboardInterrupt):
+        rp.compute_rest_poses(ds, p, "cpu", checkpoint=ckpt)
+    calls.clear()
+    resumed, summary = rp.compute_rest_poses(ds, p, "cpu", checkpoint=ckpt)
+    assert len(calls) == 1 and summary["drops"] == 8          # batch 1 was not dropped again
+    assert all(np.array_equal(whole[k], resumed[k]) for k in whole), {k: (whole[k], resumed[k]) for k in whole}
