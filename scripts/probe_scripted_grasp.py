@@ -25,9 +25,8 @@ from sim.hand import POWER_GRASP_DEG
 from sim.objects import ObjectSet, TaskTable, load_object_set
 
 
-def most_frequent_poses(rest_dir: Path, objects: list[int]) -> tuple[np.ndarray, np.ndarray]:
-    """(quat (N, 4), z (N,)) of each object's most often settled rest pose."""
-    r = np.load(rest_dir / "rest_poses.npz")
+def most_frequent_poses(r: dict, objects: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """(quat (N, 4), z (N,)) of each object's most often settled rest pose, from rest_poses.npz arrays."""
     quat, z = [], []
     for i in objects:
         rows = np.flatnonzero(r["object_index"] == i)
@@ -37,8 +36,9 @@ def most_frequent_poses(rest_dir: Path, objects: list[int]) -> tuple[np.ndarray,
     return np.array(quat), np.array(z)
 
 
-def scripted_action(env: GraspEnv, t: int, open_a: torch.Tensor, closed_a: torch.Tensor, above: float) -> torch.Tensor:
-    kp = env.keypoints()
+def scripted_action(env: GraspEnv, kp: dict, t: int, open_a: torch.Tensor, closed_a: torch.Tensor,
+                    above: float) -> torch.Tensor:
+    """Step t's action from the current keypoints `kp` (GraspEnv.keypoints())."""
     a = torch.zeros(env.num_worlds, 24, device=env.device)
     step = env.cfg.root_step
     if t < 50:
@@ -65,29 +65,32 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--device", default=None)
     a = p.parse_args(argv)
     meta = json.loads((a.dataset / "objects.json").read_text())
-    posed = set(np.load(a.rest_poses / "rest_poses.npz")["object_index"].tolist())
+    with np.load(a.rest_poses / "rest_poses.npz") as f:
+        rest = {k: f[k] for k in f.files}
+    posed = set(rest["object_index"].tolist())
     chosen = [i for i, o in enumerate(meta) if o["split"] == a.split and i in posed][:a.objects]
     objs = load_object_set(a.dataset)
     subset = ObjectSet([objs.objects[i] for i in chosen])
-    quat, z = most_frequent_poses(a.rest_poses, chosen)
+    quat, z = most_frequent_poses(rest, chosen)
     tasks = TaskTable(np.arange(len(chosen)), quat, z, np.zeros(len(chosen)))
     env = GraspEnv(EnvConfig(num_worlds=len(chosen), device=a.device, njmax=a.njmax), subset, tasks)
     env.reset(task_ids=torch.arange(len(chosen), device=env.device))
     open_a, closed_a = env.finger_actions({}), env.finger_actions(POWER_GRASP_DEG)
     peak = torch.full((len(chosen),), -1.0, device=env.device)
-    overflow = 0
+    overflow, kp = 0, env.keypoints()
     for t in range(env.cfg.episode_length - 1):
-        _, _, _, info = env.step(scripted_action(env, t, open_a, closed_a, a.above))
-        peak = torch.maximum(peak, env.keypoints()["rise"])
+        _, _, _, info = env.step(scripted_action(env, kp, t, open_a, closed_a, a.above))
+        kp = env.keypoints()
+        peak = torch.maximum(peak, kp["rise"])
         overflow += int(info["contact_overflow"])
     success, peak = info["success"].cpu().numpy(), peak.cpu().numpy()
     groups: dict[str, list[int]] = defaultdict(list)
     for k, i in enumerate(chosen):
         groups[meta[i]["category"]].append(k)
     mass = np.array([meta[i]["mass"] for i in chosen])
-    for k, lo_hi in enumerate([(0, 0.1), (0.1, 0.3), (0.3, 1.0), (1.0, np.inf)]):
-        groups[f"mass {lo_hi[0]}-{lo_hi[1]} kg"] = list(np.flatnonzero((mass >= lo_hi[0]) & (mass < lo_hi[1])))
-    print(f"| group | objects | success | median peak rise m |\n|---|---|---|---|")
+    for lo, hi in [(0, 0.1), (0.1, 0.3), (0.3, 1.0), (1.0, np.inf)]:
+        groups[f"mass {lo}-{hi} kg"] = list(np.flatnonzero((mass >= lo) & (mass < hi)))
+    print("| group | objects | success | median peak rise m |\n|---|---|---|---|")
     for name in sorted(groups, key=lambda g: (g.startswith("mass"), g)):
         ks = groups[name]
         if ks:

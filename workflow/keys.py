@@ -91,7 +91,7 @@ def key_components(stage, params: Any, partition: str | None, inputs: dict[str, 
         "sources_hash": sha256_text(canonical_json(source_hashes)),
         "params": json.loads(canonical_json(params_dict(params))),  # tuples as lists, as recorded
         "inputs": {k: sorted(v) if isinstance(v, list) else v for k, v in inputs.items()},
-        "versions": package_versions(tuple(stage.packages)),
+        "versions": package_versions(stage.packages),
     }
 
 
