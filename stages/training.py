@@ -12,7 +12,9 @@ METRIC_KEYS = ("success_rate", "return", "episodes", "loss/surrogate", "loss/val
 
 
 def _finite(stats: dict, extra: dict) -> dict:
-    row = {k: float(stats[k]) for k in METRIC_KEYS if k in stats and math.isfinite(float(stats[k]))}
+    """The metrics row of one iteration: the finite METRIC_KEYS and `reward/<term>` values, plus `extra`."""
+    keys = [k for k in stats if k in METRIC_KEYS or k.startswith("reward/")]
+    row = {k: float(stats[k]) for k in keys if math.isfinite(float(stats[k]))}
     row.update(extra)
     return row
 
