@@ -1,26 +1,49 @@
 #!/usr/bin/env bash
-# Run (or resume) a pipeline preset on the GPU machine for at most LIMIT seconds, then copy the
-# light part of the store (manifests, run records, metrics, report, files under 2 MB) to OUT_DIR.
-# Usage: bash scripts/gpu_pipeline.sh PRESET STORE OUT_DIR [LIMIT_S [--set KEY=VALUE ...]]
+# Run (or resume) a pipeline preset on the GPU machine for at most LIMIT seconds, then pack the
+# light part of the store (manifests, run records, summaries, metrics, report) into OUT_DIR/light.tgz.
+# Usage: bash scripts/gpu_pipeline.sh PRESET SEED_STORE OUT_DIR [LIMIT_S [--set KEY=VALUE ...]]
+#
+# The store it runs in is /tmp/dexforge-stores/<name of SEED_STORE>, outside the checkout: a path
+# carried in one device call is removed in the next call that does not carry it, so a store inside
+# the checkout loses every finished stage between calls. The first call on a machine seeds the
+# working store from SEED_STORE (carry it then, e.g. the upstream built on the CPU); later calls on
+# the same warm machine resume it and need not carry anything.
+#
+# The device hands back at most 8 files, none more than 2 folders down, so the light store travels
+# as one tarball: `tar -xzf FILES_AT/light.tgz -C DIR`, then scripts/stage_times.py DIR and
+# scripts/training_curves.py DIR read it.
+#
 # The GPU bundle (../shared/gpu) lacks manifold3d (the pipeline imports it) and coacd; with both
-# installed at this machine's versions, the dataset's cache key matches there and a store built
-# here is reused. Fetch their wheels once and carry `.whl` in the device call; this script installs them:
+# installed at this machine's versions, the dataset's cache key matches there. Fetch their wheels
+# once and carry `.whl` in the first call; this script installs them:
 #   pip download manifold3d==3.5.4 coacd==1.0.14 --python-version 3.12 --only-binary=:all: --no-deps \
 #       --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 -d .whl
 set -u
 if compgen -G ".whl/*.whl" > /dev/null; then
-  pip install -q --no-deps --target /tmp/site .whl/*.whl
+  pip install -q --no-deps --upgrade --target /tmp/site .whl/*.whl 2>&1 | grep -v "WARNING: Running pip as"
 fi
-preset=${1:?usage: gpu_pipeline.sh PRESET STORE OUT_DIR [LIMIT_S [--set KEY=VALUE ...]]}
-store=${2:?store}
+preset=${1:?usage: gpu_pipeline.sh PRESET SEED_STORE OUT_DIR [LIMIT_S [--set KEY=VALUE ...]]}
+seed=${2:?seed store}
 out=${3:?out dir}
 limit=${4:-540}
 shift $(($# < 4 ? $# : 4))
+store=/tmp/dexforge-stores/$(basename "$seed")
+if [ ! -d "$store" ]; then
+  mkdir -p "$store"
+  if [ -d "$seed" ]; then cp -a "$seed"/. "$store"/; fi
+  echo "working store $store seeded from $seed"
+else
+  echo "working store $store resumed"
+fi
 mkdir -p "$out"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$out/card.txt" 2>&1
 timeout "$limit" python3 -m workflow.cli run "$preset" --store "$store" "$@" 2>&1 \
-  | grep --line-buffered -v "linesearch\|warn_overflow\|iterations limit" > "$out/run.log"
-echo "run rc ${PIPESTATUS[0]}" | tee -a "$out/run.log"
+  | grep --line-buffered -v "linesearch\|overflow\|iterations limit" | gzip > "$out/run.log.gz"
+echo "run rc ${PIPESTATUS[0]}" > "$out/rc.txt"
 python3 -m workflow.cli status "$preset" --store "$store" "$@" > "$out/status.txt" 2>&1
-(cd "$store" && find objects runs -type f -size -2M | tar -cf - -T -) | tar -xf - -C "$out"
+(cd "$store" && find runs objects -type f -size -4M \
+  \( -path 'runs/*' -o -name manifest.json -o -name summary.json -o -name metrics.mcap -o -name '*.md' \
+     -o -name '*.csv' -o -name '*.png' \) | tar -czf "$out/light.tgz" -T -)
+cat "$out/rc.txt"
 tail -n 40 "$out/status.txt"
+python3 scripts/stage_times.py "$store"
