@@ -9,7 +9,9 @@ from __future__ import annotations
 import base64
 import itertools
 import json
+import os
 import shutil
+import signal
 import subprocess
 import tempfile
 import time
@@ -53,11 +55,11 @@ class Browser:
         binary = binary or find_chromium()
         if binary is None:
             raise RuntimeError("Chromium not found: install it with `apt-get install -y chromium`.")
-        self._profile = tempfile.TemporaryDirectory(prefix="dexforge-chromium-")
+        self._profile = tempfile.TemporaryDirectory(prefix="dexforge-chromium-", ignore_cleanup_errors=True)
         self._proc = subprocess.Popen(
             [binary, *CHROMIUM_FLAGS, f"--user-data-dir={self._profile.name}",
              f"--window-size={window[0]},{window[1]}", "--remote-debugging-port=0", "about:blank"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
         )
         port = self._wait_for_port(Path(self._profile.name) / "DevToolsActivePort")
         targets = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10))
@@ -145,13 +147,22 @@ class Browser:
         try:
             self._ws.close()
         finally:
-            self._proc.terminate()
-            try:
-                self._proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self._proc.kill()
-                self._proc.wait()
+            self._end_process_group()
             self._profile.cleanup()
+
+    def _end_process_group(self) -> None:
+        """End Chromium and its helpers (zygote, renderers, crash handler): they share its process
+        group and, left running, keep writing into the profile while it is removed."""
+        for sig, wait_s in ((signal.SIGTERM, 10.0), (signal.SIGKILL, 5.0)):
+            deadline = time.monotonic() + wait_s
+            try:
+                os.killpg(self._proc.pid, sig)
+                while time.monotonic() < deadline:
+                    self._proc.poll()  # reap the leader, or the group never empties
+                    os.killpg(self._proc.pid, 0)
+                    time.sleep(0.05)
+            except ProcessLookupError:
+                return
 
     def __enter__(self) -> "Browser":
         return self
