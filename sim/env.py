@@ -202,6 +202,10 @@ class GraspEnv:
         self.table_centre = t([0.0, 0.0, TABLE_TOP_Z])
         self.goal = t([0.0, 0.0, GOAL_HEIGHT])      # table frame
         self.task_object = t(tasks.object_index, torch.long)
+        # Every task holds the same object: after the first full reset no world needs a swap, which
+        # saves select_body_variants + notify_model_changed on every timeout step (curriculum level 0).
+        self._one_object = len(np.unique(tasks.object_index)) == 1
+        self._object_selected = False
         self.task_quat = t(tasks.rest_quat)
         self.task_z = t(tasks.rest_z)
         self.task_yaw = t(tasks.yaw)
@@ -232,6 +236,7 @@ class GraspEnv:
         """Reset every world and return the first observations. Tasks are drawn by the weights, or given
         per world by `task_ids` (W,) (evaluation of chosen tasks)."""
         self._reset_worlds(self._all, new_task=self._all, any_new=True, task_ids=task_ids)
+        self._object_selected = True
         self._clock = np.zeros(self.num_worlds, np.int64)
         if self.cfg.stagger_first_episode:
             k = self.cfg.stagger_period
@@ -368,7 +373,7 @@ class GraspEnv:
             obj = self.task_object[self.task_id]
             self._variants_t.copy_(torch.where(new_task & mask, obj, torch.full_like(obj, -1)).int())
         with wp.ScopedDevice(self.wp_device):
-            if any_new:
+            if any_new and not (self._one_object and self._object_selected):
                 flags = self.model.select_body_variants(self._variants, bodies=self._object_bodies)
                 self.solver.notify_model_changed(flags)
             self._world_mask_t[:W].copy_(mask)

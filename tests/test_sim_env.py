@@ -186,3 +186,24 @@ def test_staggered_starts_time_out_in_batches_every_stagger_period_steps():
         assert torch.equal(done, info["time_outs"])
     assert len(timed_out_at) > 1 and all(t % 4 == 0 for t in timed_out_at)   # object swaps only every 4th step
     assert count == 6                                                         # each world timed out once
+
+
+@pytest.mark.parametrize("n_objects, swaps", [(1, False), (3, True)])
+def test_timeouts_swap_objects_only_when_the_tasks_hold_several(n_objects, swaps):
+    objs = _objects()
+    up = TaskTable.upright(objs, yaw=np.array([0.3, 1.0, -2.0]))
+    index = np.arange(3) % n_objects
+    tasks = TaskTable(index, up.rest_quat[index], up.rest_z[index], up.yaw)
+    env = _env(objs, tasks, episode_length=4)
+    env.reset(task_ids=torch.arange(3))
+    start = env.joint_q.clone()
+    calls = []
+    notify = env.solver.notify_model_changed
+    env.solver.notify_model_changed = lambda flags: (calls.append(flags), notify(flags))
+    for _ in range(4):
+        env.step(torch.full((3, 24), 0.5))
+    assert bool(calls) == swaps
+    same = env.task_id == torch.arange(3)      # worlds that drew their first task again start as then
+    assert torch.allclose(env.joint_q[same], start[same], atol=1e-6)
+    z = env.body_q[:, -1, 2] - TABLE_TOP_Z      # every world holds its task's object at its rest height
+    assert torch.allclose(z, env.task_z[env.task_id], atol=1e-4)
