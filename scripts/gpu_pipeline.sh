@@ -13,6 +13,11 @@
 # as one tarball: `tar -xzf FILES_AT/light.tgz -C DIR`, then scripts/stage_times.py DIR and
 # scripts/training_curves.py DIR read it.
 #
+# Warp's kernel cache lives in /tmp/warp-cache and comes back as OUT_DIR/warp_cache.tgz (when under
+# 15 MiB): a fresh machine spent about 190 s more than a warm one on the same stages, mostly first
+# compilation. Put that file at .gpu_cache/warp_cache.tgz and carry .gpu_cache in a fresh machine's
+# first call to seed the cache (same Warp version; H100 and H200 are both sm_90).
+#
 # The GPU bundle (../shared/gpu) lacks manifold3d (the pipeline imports it) and coacd; with both
 # installed at this machine's versions, the dataset's cache key matches there. Fetch their wheels
 # once and carry `.whl` in the first call; this script installs them:
@@ -27,6 +32,11 @@ seed=${2:?seed store}
 out=${3:?out dir}
 limit=${4:-540}
 shift $(($# < 4 ? $# : 4))
+export WARP_CACHE_PATH=/tmp/warp-cache
+if [ ! -d "$WARP_CACHE_PATH" ] && [ -f .gpu_cache/warp_cache.tgz ]; then
+  mkdir -p "$WARP_CACHE_PATH" && tar -xzf .gpu_cache/warp_cache.tgz -C "$WARP_CACHE_PATH" \
+    && echo "warp kernel cache seeded from .gpu_cache/warp_cache.tgz"
+fi
 store=/tmp/dexforge-stores/$(basename "$seed")
 if [ ! -d "$store" ]; then
   mkdir -p "$store"
@@ -44,6 +54,13 @@ python3 -m workflow.cli status "$preset" --store "$store" "$@" > "$out/status.tx
 (cd "$store" && find runs objects -type f -size -4M \
   \( -path 'runs/*' -o -name manifest.json -o -name summary.json -o -name metrics.mcap -o -name '*.md' \
      -o -name '*.csv' -o -name '*.png' \) | tar -czf "$out/light.tgz" -T -)
+if [ -d "$WARP_CACHE_PATH" ]; then
+  tar -czf "$out/warp_cache.tgz" -C "$WARP_CACHE_PATH" .
+  if [ "$(stat -c %s "$out/warp_cache.tgz")" -gt $((15 * 1024 * 1024)) ]; then
+    echo "warp kernel cache is $(du -h "$out/warp_cache.tgz" | cut -f1) packed: over 15 MiB, not brought back"
+    rm "$out/warp_cache.tgz"
+  fi
+fi
 cat "$out/rc.txt"
 tail -n 40 "$out/status.txt"
 python3 scripts/stage_times.py "$store"
