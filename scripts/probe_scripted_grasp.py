@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> None:
         _, _, _, info = env.step(scripted_action(env, kp, t, open_a, closed_a, a.above))
         kp = env.keypoints()
         peak = torch.maximum(peak, kp["rise"])
-        overflow += int(info["contact_overflow"])
+        overflow += int(info["contact_overflow"] > 0)
     success, peak = info["success"].cpu().numpy(), peak.cpu().numpy()
     groups: dict[str, list[int]] = defaultdict(list)
     for k, i in enumerate(chosen):

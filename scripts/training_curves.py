@@ -18,7 +18,7 @@ from pathlib import Path
 from artifacts.metrics import read_metrics
 
 COLUMNS = ("success_rate", "return", "reward/reach_palm", "reward/reach_fingers", "reward/lift", "reward/move",
-           "reward/bonus", "loss/action", "fps")
+           "reward/bonus", "loss/action", "contact_overflow", "fps")
 
 
 def _mean(rows: list[dict], key: str) -> float:

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 import warp as wp
 
+import mujoco_warp
 import newton
 from newton.sensors import SensorContact
 from newton.solvers import SolverMuJoCo
@@ -91,13 +92,18 @@ class EnvConfig:
             raise ValueError(f"EnvConfig.stagger_period must be >= 1, got {self.stagger_period}")
 
 
+CAPACITY_OVERFLOW_BITS = ~int(mujoco_warp.OverflowType.ITERATIONS | mujoco_warp.OverflowType.LS_ITERATIONS)
+"""The bits of SolverMuJoCo's per-world overflow mask that mean dropped contacts or constraint rows
+(every bit but the solver's and line search's iteration limits, which only mean "not converged")."""
+
+
 @wp.kernel
-def _accumulate_overflow(per_world: wp.array(dtype=wp.int32),
+def _accumulate_overflow(per_world: wp.array(dtype=wp.int32), bits: int,
                          # outputs
                          acc: wp.array(dtype=wp.int32)):
     w = wp.tid()
-    if per_world[w] != 0:
-        acc[0] = 1
+    if (per_world[w] & bits) != 0:
+        wp.atomic_add(acc, 0, 1)
 
 
 def _on_env_stream(method):
@@ -154,6 +160,9 @@ class GraspEnv:
         self.solver = SolverMuJoCo(m, solver="newton", integrator="implicitfast", cone="elliptic", impratio=c.impratio,
                                    iterations=c.solver_iterations, ls_iterations=c.ls_iterations, njmax=c.njmax,
                                    nconmax=c.nconmax, use_mujoco_contacts=False)
+        # No device printf per overflowing world (130k lines in 63 iterations at 16384 worlds): the
+        # overflow bits still land in the observable, and info["contact_overflow"] reports them.
+        self.solver.mjw_model.opt.warn_overflow = 0
         self.pipe = newton.CollisionPipeline(m, rigid_contact_max=c.contacts_per_world * self.num_worlds)
         self.contacts = self.pipe.contacts()
         B = sc.bodies_per_world
@@ -267,7 +276,8 @@ class GraspEnv:
         done = timeout | ~finite
         info = {f"reward/{k}": torch.where(finite, v, torch.zeros_like(v)) for k, v in terms.items()}
         info.update(success=self.success.clone(), episode_done=done, episode_success=self.success & done,
-                    time_outs=timeout & finite, contact_overflow=self.overflow[0] != 0)
+                    time_outs=timeout & finite,
+                    contact_overflow=self.overflow[0].float() / (self.num_worlds * self.cfg.substeps))
         reward = torch.where(finite, reward, torch.zeros_like(reward))
         self.nonfinite_resets += (~finite).sum()
         info["nonfinite_resets"] = self.nonfinite_resets.clone()
@@ -294,7 +304,8 @@ class GraspEnv:
                 self.pipe.collide(s[0], self.contacts)
             s[0].clear_forces()
             self.solver.step(s[0], s[1], self.control, self.contacts, self.dt, observables=self.observables)
-            wp.launch(_accumulate_overflow, dim=self.num_worlds, inputs=[self.observables.overflow], outputs=[self._overflow])
+            wp.launch(_accumulate_overflow, dim=self.num_worlds, inputs=[self.observables.overflow, CAPACITY_OVERFLOW_BITS],
+                      outputs=[self._overflow])
             s[0], s[1] = s[1], s[0]
 
     def _simulate(self):

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import math
 METRIC_KEYS = ("success_rate", "return", "episodes", "loss/surrogate", "loss/value", "loss/entropy",
-               "loss/action", "lr", "kl", "action_std", "fps", "time/rollout", "time/update")
+               "loss/action", "lr", "kl", "action_std", "fps", "time/rollout", "time/update",
+               "contact_overflow")
 
 
 def _finite(stats: dict, extra: dict) -> dict:

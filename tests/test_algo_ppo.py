@@ -86,12 +86,14 @@ def test_update_with_zero_lr_reports_zero_kl_with_normalised_observations():
     assert float(ppo.ac.actor_spec.normalizer.count) >= 13 * 8 * 64       # every rollout was folded in
 
 
-def test_episode_stats_average_each_reward_term_per_world_step():
+def test_episode_stats_average_each_reward_term_and_the_overflow_share_per_step():
     stats = EpisodeStats(2, "cpu")
     done = torch.tensor([False, True])
-    stats.add(torch.tensor([1.0, 2.0]), done, {"reward/reach": torch.tensor([-1.0, -3.0]), "success": done})
-    stats.add(torch.tensor([1.0, 2.0]), ~done, {"reward/reach": torch.tensor([0.0, -4.0])})
+    stats.add(torch.tensor([1.0, 2.0]), done, {"reward/reach": torch.tensor([-1.0, -3.0]), "success": done,
+                                               "contact_overflow": torch.tensor(0.5)})
+    stats.add(torch.tensor([1.0, 2.0]), ~done, {"reward/reach": torch.tensor([0.0, -4.0]),
+                                                "contact_overflow": torch.tensor(0.0)})
     s = stats.read()
-    assert s["reward/reach"] == -2.0 and "success" not in s
+    assert s["reward/reach"] == -2.0 and s["contact_overflow"] == 0.25 and "success" not in s
     assert s["return"] == 2.0 and s["episodes"] == 2
     assert "reward/reach" not in stats.read()  # read() starts a new interval

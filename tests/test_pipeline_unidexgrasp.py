@@ -67,7 +67,7 @@ def test_smoke_runs_every_stage_and_reports(smoke_store):
     assert (out / "success_curve.png").stat().st_size > 1000
 
 
-def test_every_training_stage_logs_the_reward_terms(smoke_store):
+def test_every_training_stage_logs_the_reward_terms_and_the_overflow_share(smoke_store):
     from artifacts.metrics import read_metrics
     from sim.reward import TERMS
     run = last_run(smoke_store)
@@ -77,7 +77,8 @@ def test_every_training_stage_logs_the_reward_terms(smoke_store):
         path = smoke_store / "objects" / node["key"][:2] / node["key"] / "metrics.mcap"
         rows = [m for msgs in read_metrics(path).values() for m in msgs if "iteration" in m]
         assert rows, node["label"]
-        assert all(f"reward/{t}" in m for m in rows for t in TERMS), (node["label"], sorted(rows[0]))
+        assert all(f"reward/{t}" in m and "contact_overflow" in m for m in rows for t in TERMS), \
+            (node["label"], sorted(rows[0]))
 
 
 def test_second_run_is_all_cache_hits(smoke_store):

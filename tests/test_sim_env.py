@@ -144,7 +144,7 @@ def test_nonfinite_world_is_reset_and_counted_without_touching_the_others():
     assert torch.equal(env.joint_q[1, :hand], env.default_q[:hand])       # world 1 restarted its task
     assert not torch.equal(env.joint_q[0, :hand], env.default_q[:hand])   # the others stepped on
     assert int(env.progress[1]) == 4                                      # its episode clock kept running
-    assert not bool(info["contact_overflow"])
+    assert float(info["contact_overflow"]) == 0.0
 
 
 def test_load_object_set_reads_the_dataset_artifact_layout(tmp_path):
@@ -207,3 +207,14 @@ def test_timeouts_swap_objects_only_when_the_tasks_hold_several(n_objects, swaps
     assert torch.allclose(env.joint_q[same], start[same], atol=1e-6)
     z = env.body_q[:, -1, 2] - TABLE_TOP_Z      # every world holds its task's object at its rest height
     assert torch.allclose(z, env.task_z[env.task_id], atol=1e-4)
+
+
+def test_contact_overflow_is_the_share_of_world_substeps_that_dropped_constraints(capfd):
+    objs = _objects()
+    env = _env(objs, TaskTable.upright(objs), njmax=12)   # 12 rows: too few for a box or a cylinder on the table
+    env.reset(task_ids=torch.arange(3))
+    shares = [float(env.step(torch.full((3, 24), -1.0))[3]["contact_overflow"]) for _ in range(3)]
+    assert all(0.0 < s <= 1.0 for s in shares)
+    n = 3 * env.cfg.substeps
+    assert all(abs(s * n - round(s * n)) < 1e-4 for s in shares)   # a count of worlds x substeps
+    assert "overflow" not in capfd.readouterr().out        # counted, not printed per world by the solver

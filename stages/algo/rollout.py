@@ -51,7 +51,8 @@ class Rollout:
 
 class EpisodeStats:
     """Per-world running returns and on-device sums over finished episodes (no host sync until read),
-    plus the per-step mean of every `reward/<term>` the env's info carries (what the reward is made of)."""
+    plus the per-step mean of every `reward/<term>` the env's info carries (what the reward is made of)
+    and of its `contact_overflow` (the share of worlds whose solver dropped constraints)."""
 
     def __init__(self, W: int, device):
         self.ret = torch.zeros(W, device=device)
@@ -74,13 +75,13 @@ class EpisodeStats:
             self.succ_sum += (info["episode_success"].float() * d).sum()
             self.succ_count += d.sum()
         for k, v in info.items():
-            if k.startswith("reward/"):
+            if k.startswith("reward/") or k == "contact_overflow":
                 self.terms[k] = self.terms.get(k, 0.0) + v.float().mean()
         self.steps += 1
 
     def read(self) -> dict:
         """Mean return and success rate of episodes finished since the last read (NaN if none), and
-        `reward/<term>`: each term's mean per world-step since the last read."""
+        `reward/<term>` and `contact_overflow`: each one's mean per world-step since the last read."""
         names = sorted(self.terms)
         s = torch.stack([self.ret_sum, self.count, self.succ_sum, self.succ_count,
                          *[self.terms[k] for k in names]]).cpu().tolist()
