@@ -15,8 +15,9 @@
 #
 # Warp's kernel cache lives in /tmp/warp-cache and comes back as OUT_DIR/warp_cache.tgz (when under
 # 15 MiB): a fresh machine spent about 190 s more than a warm one on the same stages, mostly first
-# compilation. Put that file at .gpu_cache/warp_cache.tgz and carry .gpu_cache in a fresh machine's
-# first call to seed the cache (same Warp version; H100 and H200 are both sm_90).
+# compilation. Put that file at .gpu_cache/warp_cache.tgz and carry .gpu_cache in the call that runs
+# this script on a fresh machine (or unpack it into /tmp/warp-cache in an earlier call) to seed the
+# cache (same Warp version; H100 and H200 are both sm_90).
 #
 # The GPU bundle (../shared/gpu) lacks manifold3d (the pipeline imports it) and coacd; with both
 # installed at this machine's versions, the dataset's cache key matches there. Fetch their wheels
