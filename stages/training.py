@@ -7,14 +7,16 @@ A stage killed mid-run restarts with the same cache key, finds its newest checkp
 from __future__ import annotations
 
 import math
+
+from stages.algo.rollout import is_step_mean
+
 METRIC_KEYS = ("success_rate", "return", "episodes", "loss/surrogate", "loss/value", "loss/entropy",
-               "loss/action", "lr", "kl", "action_std", "fps", "time/rollout", "time/update",
-               "contact_overflow")
+               "loss/action", "lr", "kl", "action_std", "fps", "time/rollout", "time/update")
 
 
 def _finite(stats: dict, extra: dict) -> dict:
-    """The metrics row of one iteration: the finite METRIC_KEYS and `reward/<term>` values, plus `extra`."""
-    keys = [k for k in stats if k in METRIC_KEYS or k.startswith("reward/")]
+    """The metrics row of one iteration: the finite METRIC_KEYS and per-step means, plus `extra`."""
+    keys = [k for k in stats if k in METRIC_KEYS or is_step_mean(k)]
     row = {k: float(stats[k]) for k in keys if math.isfinite(float(stats[k]))}
     row.update(extra)
     return row

@@ -49,6 +49,15 @@ class Rollout:
         return {k: v.flatten(0, 1) for k, v in self.obs.items()}
 
 
+STEP_MEAN_KEYS = ("reward/", "contact_overflow")
+"""Prefixes of the env info entries EpisodeStats averages per step (reward terms, overflow share)."""
+
+
+def is_step_mean(key: str) -> bool:
+    """Whether EpisodeStats reports env info entry `key` as a per-step mean."""
+    return key.startswith(STEP_MEAN_KEYS)
+
+
 class EpisodeStats:
     """Per-world running returns and on-device sums over finished episodes (no host sync until read),
     plus the per-step mean of every `reward/<term>` the env's info carries (what the reward is made of)
@@ -75,7 +84,7 @@ class EpisodeStats:
             self.succ_sum += (info["episode_success"].float() * d).sum()
             self.succ_count += d.sum()
         for k, v in info.items():
-            if k.startswith("reward/") or k == "contact_overflow":
+            if is_step_mean(k):
                 self.terms[k] = self.terms.get(k, 0.0) + v.float().mean()
         self.steps += 1
 
