@@ -13,6 +13,9 @@
 # as one tarball: `tar -xzf FILES_AT/light.tgz -C DIR`, then scripts/stage_times.py DIR and
 # scripts/training_curves.py DIR read it.
 #
+# OUT_DIR/resume.tgz (under 15 MiB) holds the store less artifacts over 8 MiB; put it at
+# .gpu_cache/resume.tgz to seed a fresh machine's store with it.
+#
 # Warp's kernel cache lives in /tmp/warp-cache and comes back as OUT_DIR/warp_cache.tgz (when under
 # 15 MiB): a fresh machine spent about 190 s more than a warm one on the same stages, mostly first
 # compilation. Put that file at .gpu_cache/warp_cache.tgz and carry .gpu_cache in the call that runs
@@ -42,6 +45,7 @@ store=/tmp/dexforge-stores/$(basename "$seed")
 if [ ! -d "$store" ]; then
   mkdir -p "$store"
   if [ -d "$seed" ]; then cp -a "$seed"/. "$store"/; fi
+  if [ -f .gpu_cache/resume.tgz ]; then tar -xzf .gpu_cache/resume.tgz -C "$store"; fi
   echo "working store $store seeded from $seed"
 else
   echo "working store $store resumed"
@@ -55,6 +59,14 @@ python3 -m workflow.cli status "$preset" --store "$store" "$@" > "$out/status.tx
 (cd "$store" && find runs objects -type f -size -4M \
   \( -path 'runs/*' -o -name manifest.json -o -name summary.json -o -name metrics.mcap -o -name '*.md' \
      -o -name '*.csv' -o -name '*.png' \) | tar -czf "$out/light.tgz" -T -)
+# Everything needed to resume on another machine, less artifacts over 8 MiB (task samples: cheap to
+# rebuild, too big to travel); seed the next machine with it when a session ran out of device time.
+(cd "$store" && { find runs -type f; find scratch -type f 2>/dev/null; \
+  for d in objects/*/*/; do [ "$(du -sm "$d" | cut -f1)" -le 8 ] && echo "$d"; done; } \
+  | tar -czf "$out/resume.tgz" -T -)
+if [ "$(stat -c %s "$out/resume.tgz")" -gt $((15 * 1024 * 1024)) ]; then
+  echo "resume.tgz is $(du -h "$out/resume.tgz" | cut -f1): over 15 MiB, not brought back"; rm "$out/resume.tgz"
+fi
 if [ -d "$WARP_CACHE_PATH" ]; then
   tar -czf "$out/warp_cache.tgz" -C "$WARP_CACHE_PATH" .
   if [ "$(stat -c %s "$out/warp_cache.tgz")" -gt $((15 * 1024 * 1024)) ]; then
