@@ -18,9 +18,9 @@
 #
 # Warp's kernel cache lives in /tmp/warp-cache and comes back as OUT_DIR/warp_cache.tgz (when under
 # 15 MiB): a fresh machine spent about 190 s more than a warm one on the same stages, mostly first
-# compilation. Put that file at .gpu_cache/warp_cache.tgz and carry .gpu_cache in the call that runs
-# this script on a fresh machine (or unpack it into /tmp/warp-cache in an earlier call) to seed the
-# cache (same Warp version; H100 and H200 are both sm_90).
+# compilation. Put that file (or what scripts/precompile_cuda_kernels.py builds on the CPU) at
+# .gpu_cache/warp_cache.tgz and carry .gpu_cache in the call that runs this script on a fresh machine
+# to seed the cache (same Warp version; H100 and H200 are both sm_90).
 #
 # The GPU bundle (../shared/gpu) lacks manifold3d (the pipeline imports it) and coacd; with both
 # installed at this machine's versions, the dataset's cache key matches there. Fetch their wheels
@@ -68,7 +68,8 @@ if [ "$(stat -c %s "$out/resume.tgz")" -gt $((15 * 1024 * 1024)) ]; then
   echo "resume.tgz is $(du -h "$out/resume.tgz" | cut -f1): over 15 MiB, not brought back"; rm "$out/resume.tgz"
 fi
 if [ -d "$WARP_CACHE_PATH" ]; then
-  tar -czf "$out/warp_cache.tgz" -C "$WARP_CACHE_PATH" .
+  (cd "$WARP_CACHE_PATH" && find . \( -name '*.cubin' -o -name '*.ptx' -o -name '*.meta' \) \
+    | tar -czf "$out/warp_cache.tgz" -T -)   # binaries and metadata: what loading needs, not the sources
   if [ "$(stat -c %s "$out/warp_cache.tgz")" -gt $((15 * 1024 * 1024)) ]; then
     echo "warp kernel cache is $(du -h "$out/warp_cache.tgz" | cut -f1) packed: over 15 MiB, not brought back"
     rm "$out/warp_cache.tgz"
