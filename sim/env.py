@@ -27,6 +27,7 @@ from sim.observations import object_obs, points_on_bodies, robot_obs
 from sim.pointcloud import CloudConfig
 from sim.reward import RewardConfig, reward_terms, total_reward
 from sim.scene import ContactConfig, build_scene
+from sim.solver import mujoco_solver
 from sim.transforms import quat_mul, yaw_quat
 
 
@@ -157,12 +158,8 @@ class GraspEnv:
         c = self.cfg
         sc = self.scene = build_scene(self.objects, self.num_worlds, c.drive, c.contact, self.wp_device, c.hand)
         m = self.model = sc.model
-        self.solver = SolverMuJoCo(m, solver="newton", integrator="implicitfast", cone="elliptic", impratio=c.impratio,
-                                   iterations=c.solver_iterations, ls_iterations=c.ls_iterations, njmax=c.njmax,
-                                   nconmax=c.nconmax, use_mujoco_contacts=False)
-        # No device printf per overflowing world (130k lines in 63 iterations at 16384 worlds): the
-        # overflow bits still land in the observable, and info["contact_overflow"] reports them.
-        self.solver.mjw_model.opt.warn_overflow = 0
+        self.solver = mujoco_solver(m, iterations=c.solver_iterations, ls_iterations=c.ls_iterations, njmax=c.njmax,
+                                    nconmax=c.nconmax, impratio=c.impratio)
         self.pipe = newton.CollisionPipeline(m, rigid_contact_max=c.contacts_per_world * self.num_worlds)
         self.contacts = self.pipe.contacts()
         B = sc.bodies_per_world

@@ -78,3 +78,13 @@ def test_a_killed_run_resumes_after_its_last_batch_with_the_same_poses(poses, tm
     resumed, summary = rp.compute_rest_poses(ds, p, "cpu", checkpoint=ckpt)
     assert len(calls) == 1 and summary["drops"] == 8          # batch 1 was not dropped again
     assert all(np.array_equal(whole[k], resumed[k]) for k in whole), {k: (whole[k], resumed[k]) for k in whole}
+
+
+def test_drop_solver_warnings_are_not_printed_per_world(poses, capfd):
+    from stages.objects.drop import DropBatch, DropSim, place
+
+    ds, a, _ = poses
+    obj, quat = a["object_index"][:3], a["quat"][:3].astype(float)
+    batch = DropBatch(ds, obj, place(ds, obj, quat, np.full(3, 0.01)), "cpu", DropSim(iterations=1))  # hits the limit
+    batch.advance(0.2)
+    assert "limit reached" not in capfd.readouterr().out

@@ -15,6 +15,7 @@ from newton import ModelBuilder
 from newton.solvers import SolverMuJoCo
 
 from sim.constants import TABLE_HALF_EXTENTS, TABLE_TOP_Z
+from sim.solver import mujoco_solver
 from stages.objects.artifact import Dataset
 
 
@@ -105,10 +106,8 @@ class DropBatch:
             self.model = scene.finalize(device=self.device)
             self.model.select_body_variants(wp.array(variant.astype(np.int32)),
                                             bodies=wp.array(np.arange(self.W, dtype=np.int32) * proto.body_count + body))
-            self.solver = SolverMuJoCo(self.model, solver="newton", integrator="implicitfast", cone="elliptic",
-                                       impratio=10.0, iterations=sim.iterations, ls_iterations=30,
-                                       nconmax=sim.contacts_per_world, njmax=4 * sim.contacts_per_world,
-                                       use_mujoco_contacts=False)
+            self.solver = mujoco_solver(self.model, iterations=sim.iterations, ls_iterations=30,
+                                        nconmax=sim.contacts_per_world, njmax=4 * sim.contacts_per_world, impratio=10.0)
             self.pipe = newton.CollisionPipeline(self.model, rigid_contact_max=sim.contacts_per_world * self.W)
             self.contacts = self.pipe.contacts()
             self.s0, self.s1 = self.model.state(), self.model.state()
