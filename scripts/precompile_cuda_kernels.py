@@ -22,6 +22,18 @@ import time
 from pathlib import Path
 
 
+def pack_cuda_binaries(cache: Path, arch: int, out: Path) -> int:
+    """Pack the sm_<arch> binaries and the metadata under `cache` (Warp's versioned kernel cache
+    directory) as `out`, as <version>/<module>/<file>: what loading needs, not the sources. Returns
+    how many files it packed."""
+    files = [p for p in cache.rglob("*") if p.suffix == ".meta" or p.name.endswith(f".sm{arch}.cubin")]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tarfile.open(out, "w:gz") as tar:
+        for p in files:
+            tar.add(p, arcname=str(p.relative_to(cache.parent)))
+    return len(files)
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--arch", type=int, default=90, help="CUDA compute capability x10 (90: H100/H200)")
@@ -43,15 +55,10 @@ def main(argv: list[str] | None = None) -> None:
         wp.compile_aot_module(module, arch=args.arch, use_ptx=False)
     t2 = time.perf_counter()
 
-    cache = Path(wp.config.kernel_cache_dir)
-    files = [p for p in cache.rglob("*") if p.suffix == ".meta" or p.name.endswith(f".sm{args.arch}.cubin")]
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    with tarfile.open(args.out, "w:gz") as tar:
-        for p in files:
-            tar.add(p, arcname=str(p.relative_to(cache.parent)))   # <warp version>/<module>/<file>
+    n = pack_cuda_binaries(Path(wp.config.kernel_cache_dir), args.arch, args.out)
     print(f"| step | seconds |\n|---|---|\n| smoke DAG on the CPU | {t1 - t0:.0f} |\n"
           f"| compile {len(loaded)} modules for sm_{args.arch} | {t2 - t1:.0f} |\n\n"
-          f"{args.out}: {args.out.stat().st_size / 2**20:.1f} MiB, {len(files)} files")
+          f"{args.out}: {args.out.stat().st_size / 2**20:.1f} MiB, {n} files")
     shutil.rmtree(work)
 
 
