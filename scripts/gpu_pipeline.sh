@@ -13,8 +13,10 @@
 # as one tarball: `tar -xzf FILES_AT/light.tgz -C DIR`, then scripts/stage_times.py DIR and
 # scripts/training_curves.py DIR read it.
 #
-# OUT_DIR/resume.tgz (under 15 MiB) holds the store less artifacts over 8 MiB; put it at
-# .gpu_cache/resume.tgz to seed a fresh machine's store with it.
+# OUT_DIR/resume.tgz (`workflow pack`, under 15 MiB) holds the store less artifacts over 8 MiB; put
+# it at .gpu_cache/resume.tgz to seed a fresh machine's store with it. A machine can be taken back
+# mid-call, and then nothing of that call comes back: keep LIMIT_S to a few minutes per call when
+# machines are scarce, so each call brings back its progress.
 #
 # Warp's kernel cache lives in /tmp/warp-cache and comes back as OUT_DIR/warp_cache.tgz (when under
 # 15 MiB): a fresh machine spent about 190 s more than a warm one on the same stages, mostly first
@@ -61,9 +63,7 @@ python3 -m workflow.cli status "$preset" --store "$store" "$@" > "$out/status.tx
      -o -name '*.csv' -o -name '*.png' \) | tar -czf "$out/light.tgz" -T -)
 # Everything needed to resume on another machine, less artifacts over 8 MiB (task samples: cheap to
 # rebuild, too big to travel); seed the next machine with it when a session ran out of device time.
-(cd "$store" && { find runs -type f; find scratch -type f 2>/dev/null; \
-  for d in objects/*/*/; do [ "$(du -sm "$d" | cut -f1)" -le 8 ] && echo "$d"; done; } \
-  | tar -czf "$out/resume.tgz" -T -)
+python3 -m workflow.cli pack --store "$store" "$out/resume.tgz"
 if [ "$(stat -c %s "$out/resume.tgz")" -gt $((15 * 1024 * 1024)) ]; then
   echo "resume.tgz is $(du -h "$out/resume.tgz" | cut -f1): over 15 MiB, not brought back"; rm "$out/resume.tgz"
 fi

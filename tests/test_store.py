@@ -161,3 +161,26 @@ def test_run_record_updates_atomically(tmp_path):
     (run,) = load_runs(tmp_path / "runs")
     assert run["nodes"]["a"]["state"] == "computed" and run["status"] == "complete" and run["tags"] == ["t"]
     assert not [p for p in (tmp_path / "runs").iterdir() if p.suffix != ".json"]
+
+
+def test_a_packed_store_unpacks_into_a_sound_store_without_its_big_artifacts(tmp_path):
+    import tarfile
+
+    from artifacts.pack import pack_store
+
+    store = Store(tmp_path / "a")
+    small, big = "aa" + "0" * 62, "bb" + "0" * 62
+    _publish(store, small, {"x.bin": b"1" * 100})
+    _publish(store, big, {"x.bin": b"2" * 5000})
+    (store.scratch_dir("cc" + "0" * 62)).mkdir(parents=True)
+    (store.scratch_dir("cc" + "0" * 62) / "ckpt.pt").write_bytes(b"checkpoint")
+    store.runs_dir.mkdir(parents=True, exist_ok=True)
+    (store.runs_dir / "r.json").write_text("{}")
+    report = pack_store(store, tmp_path / "p.tgz", max_artifact_bytes=1000)
+    assert report.packed == [small] and [k for k, _, _ in report.left_out] == [big]
+    with tarfile.open(tmp_path / "p.tgz") as tar:
+        tar.extractall(tmp_path / "b", filter="data")
+    other = Store(tmp_path / "b")
+    assert other.has(small) and other.verify(small) == [] and not other.has(big)
+    assert (other.scratch_dir("cc" + "0" * 62) / "ckpt.pt").read_bytes() == b"checkpoint"
+    assert (other.runs_dir / "r.json").exists()

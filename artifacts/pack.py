@@ -1,0 +1,44 @@
+"""Packing a store to resume it on another machine: run records, checkpoints of unfinished stages,
+and every artifact up to a size. Bigger artifacts (task samples' clouds) are cheaper to recompute
+than to carry; the receiving `workflow run` recomputes what is missing and reuses the rest."""
+
+from __future__ import annotations
+
+import tarfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from artifacts.store import Store
+
+
+@dataclass
+class PackReport:
+    packed: list[str] = field(default_factory=list)
+    """Keys of the artifacts in the tarball."""
+    left_out: list[tuple[str, str, int]] = field(default_factory=list)
+    """(key, label, bytes) of the artifacts over the size limit."""
+
+
+def _size(path: Path) -> int:
+    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+
+
+def pack_store(store: Store, out: Path, max_artifact_bytes: int) -> PackReport:
+    """Write `out` (.tgz, paths relative to the store root: unpack with `tar -xzf OUT -C STORE`)."""
+    report = PackReport()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tarfile.open(out, "w:gz") as tar:
+        for sub in (store.runs_dir, store.root / "scratch"):
+            if sub.is_dir():
+                tar.add(sub, arcname=sub.name)
+        for key in store.keys():
+            if not store.has(key):
+                continue                  # an unfinished publish: nothing to resume from
+            d = store.object_dir(key)
+            size = _size(d)
+            if size > max_artifact_bytes:
+                report.left_out.append((key, store.manifest(key).get("label", "?"), size))
+                continue
+            tar.add(d, arcname=str(d.relative_to(store.root)))
+            report.packed.append(key)
+    return report
