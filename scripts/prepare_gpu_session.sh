@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# Make, on this CPU machine, everything a GPU session of a preset carries, check that each device call
+# fits its 64 MiB, and print the calls. Usage: bash scripts/prepare_gpu_session.sh [PRESET]   (small)
+#
+# - .gpu/a, .gpu/b: the warp/newton bundle (../shared/gpu/stage.sh; about 4 min the first time).
+# - .whl/: manifold3d and coacd wheels for Python 3.12 at this machine's versions.
+# - .gpu_cache/warp_cache.tgz: the pipeline's CUDA kernels for sm_90 (scripts/precompile_cuda_kernels.py,
+#   about 7 min), rebuilt when sim/ or stages/ changed after it was made.
+# - .gpu_cache/resume.tgz: the preset's upstream through the task samples and evaluation task sets,
+#   computed here into .gpu_store (rest poses at `small` size: about 200 s) and packed less its
+#   artifacts over 8 MiB (the task samples' clouds, recomputed there in about 12 s).
+# Each step is skipped when its output is there and current.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+preset=${1:-small}
+
+[ -f .gpu/a/recv.sh ] && [ -f .gpu/b/install.sh ] || bash ../shared/gpu/stage.sh
+
+if ! compgen -G ".whl/manifold3d-*.whl" > /dev/null || ! compgen -G ".whl/coacd-*.whl" > /dev/null; then
+  versions=$(python3 -c "import importlib.metadata as m; print(*(f'{p}=={m.version(p)}' for p in ('manifold3d', 'coacd')))")
+  python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
+    --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64 \
+    --platform manylinux2014_x86_64 -d .whl $versions
+fi
+
+mkdir -p .gpu_cache
+newest_source=$(find sim stages -name '*.py' -newer .gpu_cache/warp_cache.tgz 2>/dev/null | head -1 || true)
+if [ ! -f .gpu_cache/warp_cache.tgz ] || [ -n "$newest_source" ]; then
+  python3 scripts/precompile_cuda_kernels.py --out .gpu_cache/warp_cache.tgz
+fi
+
+python3 -m workflow.cli run "$preset" --store .gpu_store --until task_samples \
+  --until eval_tasks.train --until eval_tasks.test_seen --until eval_tasks.test_unseen
+python3 -m workflow.cli pack --store .gpu_store .gpu_cache/resume.tgz
+
+tree_bytes=$(git ls-files -z --cached --others --exclude-standard | du -cb --files0-from=- | tail -1 | cut -f1)
+call2=$(( $(du -cb .gpu/b .whl .gpu_cache | tail -1 | cut -f1) + tree_bytes ))
+limit=$((64 * 1024 * 1024))
+echo "call 2 carries $((call2 / 1024 / 1024)) MiB of $((limit / 1024 / 1024))"
+if [ "$call2" -gt "$limit" ]; then
+  echo "error: call 2 is over the device's 64 MiB: drop .gpu_cache/resume.tgz from its carry and seed later" >&2
+  exit 1
+fi
+cat <<EOF
+
+Device calls, each at once after the last (a machine idle for 30 s is given back):
+  1. run(command="bash .gpu/a/recv.sh", carry=[".gpu/a"])
+  2. run(command="bash .gpu/b/install.sh >/dev/null && . /tmp/site/env.sh && bash scripts/gpu_pipeline.sh $preset \$OUT 300",
+         carry=[".gpu/b", ".whl", ".gpu_cache"])
+  3. run(command=". /tmp/site/env.sh && bash scripts/gpu_pipeline.sh $preset \$OUT 540"), again until status shows the report.
+After each: copy FILES_AT/resume.tgz to .gpu_cache/resume.tgz (a fresh machine then goes on from it),
+and read FILES_AT/light.tgz with scripts/stage_times.py and scripts/training_curves.py.
+EOF
