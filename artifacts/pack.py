@@ -19,10 +19,6 @@ class PackReport:
     """(key, label, bytes) of the artifacts over the size limit."""
 
 
-def _size(path: Path) -> int:
-    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
-
-
 def pack_store(store: Store, out: Path, max_artifact_bytes: int) -> PackReport:
     """Write `out` (.tgz, paths relative to the store root: unpack with `tar -xzf OUT -C STORE`)."""
     report = PackReport()
@@ -34,11 +30,11 @@ def pack_store(store: Store, out: Path, max_artifact_bytes: int) -> PackReport:
         for key in store.keys():
             if not store.has(key):
                 continue                  # an unfinished publish: nothing to resume from
-            d = store.object_dir(key)
-            size = _size(d)
+            size = store.payload_bytes(key)
             if size > max_artifact_bytes:
                 report.left_out.append((key, store.manifest(key).get("label", "?"), size))
                 continue
+            d = store.object_dir(key)
             tar.add(d, arcname=str(d.relative_to(store.root)))
             report.packed.append(key)
     return report

@@ -155,6 +155,11 @@ class Store:
             raise StoreError(f"no complete artifact {key} in store {self.root}")
         return m
 
+    def payload_bytes(self, key: str) -> int:
+        """Bytes on disk of the files the artifact's manifest lists."""
+        d = self.object_dir(key)
+        return sum((d / f).stat().st_size for f in self.manifest(key)["files"] if (d / f).exists())
+
     def keys(self) -> Iterator[str]:
         """Every key with an object dir (complete or not), sorted."""
         base = self.root / "objects"

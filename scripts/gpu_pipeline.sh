@@ -55,17 +55,16 @@ python3 -m workflow.cli status "$preset" --store "$store" "$@" > "$out/status.tx
 (cd "$store" && find runs objects -type f -size -4M \
   \( -path 'runs/*' -o -name manifest.json -o -name summary.json -o -name metrics.mcap -o -name '*.md' \
      -o -name '*.csv' -o -name '*.png' \) | tar -czf "$out/light.tgz" -T -)
-python3 -m workflow.cli pack --store "$store" "$out/resume.tgz"
-if [ "$(stat -c %s "$out/resume.tgz")" -gt $((15 * 1024 * 1024)) ]; then
-  echo "resume.tgz is $(du -h "$out/resume.tgz" | cut -f1): over 15 MiB, not brought back"; rm "$out/resume.tgz"
-fi
+drop_if_over_15mib() {   # the device hands back files of at most 16 MiB
+  if [ "$(stat -c %s "$1")" -gt $((15 * 1024 * 1024)) ]; then
+    echo "$(basename "$1") is $(du -h "$1" | cut -f1): over 15 MiB, not brought back"; rm "$1"
+  fi
+}
+python3 -m workflow.cli pack --store "$store" "$out/resume.tgz" && drop_if_over_15mib "$out/resume.tgz"
 if [ -d "$WARP_CACHE_PATH" ]; then
   (cd "$WARP_CACHE_PATH" && find . \( -name '*.cubin' -o -name '*.ptx' -o -name '*.meta' \) \
     | tar -czf "$out/warp_cache.tgz" -T -)
-  if [ "$(stat -c %s "$out/warp_cache.tgz")" -gt $((15 * 1024 * 1024)) ]; then
-    echo "warp kernel cache is $(du -h "$out/warp_cache.tgz" | cut -f1) packed: over 15 MiB, not brought back"
-    rm "$out/warp_cache.tgz"
-  fi
+  drop_if_over_15mib "$out/warp_cache.tgz"
 fi
 cat "$out/rc.txt"
 tail -n 40 "$out/status.txt"

@@ -42,7 +42,7 @@ def _ls(args) -> int:
         if m is None:
             print(f"{key[:12]}  (incomplete)")
             continue
-        size = sum((store.object_dir(key) / f).stat().st_size for f in m["files"] if (store.object_dir(key) / f).exists())
+        size = store.payload_bytes(key)
         part = f"[{m['partition']}]" if m.get("partition") is not None else ""
         print(f"{key[:12]}  {m['stage']}{part:<6} {m.get('label', ''):<28} {size / 1e6:8.2f} MB  "
               f"{m.get('duration_s', 0):7.1f} s  {m.get('finished', '')}")
