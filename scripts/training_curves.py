@@ -18,7 +18,9 @@ from pathlib import Path
 from artifacts.metrics import read_metrics
 
 COLUMNS = ("success_rate", "return", "reward/reach_palm", "reward/reach_fingers", "reward/lift", "reward/move",
-           "reward/bonus", "loss/action", "contact_overflow", "fps")
+           "reward/bonus", "loss/action", "contact_overflow", "fps", "time/rollout", "time/update")
+"""The columns shown when present; fps with time/rollout and time/update (s per iteration) split where an
+iteration's time goes, to compare with the benchmarks' physics and update times."""
 
 
 def _mean(rows: list[dict], key: str) -> float:
