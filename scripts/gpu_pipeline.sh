@@ -5,9 +5,11 @@
 # scripts/prepare_gpu_session.sh makes everything the first call there carries, and prints the calls.
 #
 # The store is /tmp/dexforge-stores/PRESET, outside the checkout: a path carried in one device call is
-# removed in the next call that does not carry it. A fresh machine's store is seeded from a carried
+# removed in the next call that does not carry it. A fresh machine's store is seeded from
 # .gpu_cache/resume.tgz (`workflow pack` of a store: the upstream built on the CPU, or what an earlier
-# call brought back); later calls on the same warm machine resume it and carry nothing.
+# call brought back); later calls on the same warm machine resume it and carry nothing. The seeds are
+# read from .gpu_cache/ when this call carries it, else from /tmp/gpu_cache/, where the bundle's first
+# call keeps a copy (`cp -r .gpu_cache /tmp/gpu_cache`: the second call has no room left to carry them).
 #
 # OUT_DIR gets (the device hands back at most 8 files, none more than 2 folders down):
 # - light.tgz: manifests, run records, summaries, metrics, the report. `tar -xzf FILES_AT/light.tgz
@@ -32,16 +34,18 @@ preset=${1:?$usage}
 out=${2:?$usage}
 limit=${3:-540}
 shift $(($# < 3 ? $# : 3))
+seeds=.gpu_cache
+[ -d "$seeds" ] || seeds=/tmp/gpu_cache
 export WARP_CACHE_PATH=/tmp/warp-cache
-if [ ! -d "$WARP_CACHE_PATH" ] && [ -f .gpu_cache/warp_cache.tgz ]; then
-  mkdir -p "$WARP_CACHE_PATH" && tar -xzf .gpu_cache/warp_cache.tgz -C "$WARP_CACHE_PATH" \
-    && echo "warp kernel cache seeded from .gpu_cache/warp_cache.tgz"
+if [ ! -d "$WARP_CACHE_PATH" ] && [ -f "$seeds/warp_cache.tgz" ]; then
+  mkdir -p "$WARP_CACHE_PATH" && tar -xzf "$seeds/warp_cache.tgz" -C "$WARP_CACHE_PATH" \
+    && echo "warp kernel cache seeded from $seeds/warp_cache.tgz"
 fi
 store=/tmp/dexforge-stores/$preset
 if [ ! -d "$store" ]; then
   mkdir -p "$store"
-  if [ -f .gpu_cache/resume.tgz ]; then
-    tar -xzf .gpu_cache/resume.tgz -C "$store" && echo "working store $store seeded from .gpu_cache/resume.tgz"
+  if [ -f "$seeds/resume.tgz" ]; then
+    tar -xzf "$seeds/resume.tgz" -C "$store" && echo "working store $store seeded from $seeds/resume.tgz"
   fi
 else
   echo "working store $store resumed"

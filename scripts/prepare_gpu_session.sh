@@ -9,7 +9,8 @@
 # - .gpu_cache/resume.tgz: the preset's upstream through the task samples and evaluation task sets,
 #   computed here into .gpu_store (rest poses at `small` size: about 200 s) and packed less its
 #   artifacts over 8 MiB (the task samples' clouds, recomputed there in about 12 s).
-# Each step is skipped when its output is there and current.
+# Each step is skipped when its output is there and current. The seeds (.gpu_cache) travel with the
+# bundle's first call, which keeps a copy in /tmp/gpu_cache for gpu_pipeline.sh: the second call is full.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 preset=${1:-small}
@@ -34,19 +35,24 @@ python3 -m workflow.cli run "$preset" --store .gpu_store --until task_samples \
 python3 -m workflow.cli pack --store .gpu_store .gpu_cache/resume.tgz
 
 tree_bytes=$(git ls-files -z --cached --others --exclude-standard | du -cb --files0-from=- | tail -1 | cut -f1)
-call2=$(( $(du -cb .gpu/b .whl .gpu_cache | tail -1 | cut -f1) + tree_bytes ))
 limit=$((64 * 1024 * 1024))
-echo "call 2 carries $((call2 / 1024 / 1024)) MiB of $((limit / 1024 / 1024))"
-if [ "$call2" -gt "$limit" ]; then
-  echo "error: call 2 is over the device's 64 MiB: drop .gpu_cache/resume.tgz from its carry and seed later" >&2
-  exit 1
-fi
+for call in "1 .gpu/a .gpu_cache" "2 .gpu/b .whl"; do
+  set -- $call
+  n=$1; shift
+  bytes=$(( $(du -cb "$@" | tail -1 | cut -f1) + tree_bytes ))
+  echo "call $n carries $((bytes / 1024 / 1024)) MiB of $((limit / 1024 / 1024))"
+  if [ "$bytes" -gt "$limit" ]; then
+    echo "error: call $n is over the device's 64 MiB (carry: $*); pack less: workflow pack --max-artifact-mib" >&2
+    exit 1
+  fi
+done
 cat <<EOF
 
 Device calls, each at once after the last (a machine idle for 30 s is given back):
-  1. run(command="bash .gpu/a/recv.sh", carry=[".gpu/a"])
+  1. run(command="bash .gpu/a/recv.sh && rm -rf /tmp/gpu_cache && cp -r .gpu_cache /tmp/gpu_cache",
+         carry=[".gpu/a", ".gpu_cache"])
   2. run(command="bash .gpu/b/install.sh >/dev/null && . /tmp/site/env.sh && bash scripts/gpu_pipeline.sh $preset \$OUT 300",
-         carry=[".gpu/b", ".whl", ".gpu_cache"])
+         carry=[".gpu/b", ".whl"])
   3. run(command=". /tmp/site/env.sh && bash scripts/gpu_pipeline.sh $preset \$OUT 540"), again until status shows the report.
 After each: copy FILES_AT/resume.tgz to .gpu_cache/resume.tgz (a fresh machine then goes on from it),
 and read FILES_AT/light.tgz with scripts/stage_times.py and scripts/training_curves.py.
