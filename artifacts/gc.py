@@ -39,7 +39,7 @@ def plan_gc(store: Store, keep_last: int | None = None, keep_tags: list[str] | t
     named = {n["key"] for r in kept for n in r.get("nodes", {}).values() if n.get("key")}
     plan.kept_keys = ancestors(store, named)
     plan.delete_keys = [k for k in store.keys() if k not in plan.kept_keys and not store.is_running(k)]
-    scratch = store.root / "scratch"
+    scratch = store.scratch_root
     if scratch.is_dir():
         plan.delete_scratch = sorted(d.name for d in scratch.iterdir()
                                      if d.name not in plan.kept_keys and not store.is_running(d.name))

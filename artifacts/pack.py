@@ -24,7 +24,7 @@ def pack_store(store: Store, out: Path, max_artifact_bytes: int) -> PackReport:
     report = PackReport()
     out.parent.mkdir(parents=True, exist_ok=True)
     with tarfile.open(out, "w:gz") as tar:
-        for sub in (store.runs_dir, store.root / "scratch"):
+        for sub in (store.runs_dir, store.scratch_root):
             if sub.is_dir():
                 tar.add(sub, arcname=sub.name)
         for key in store.keys():

@@ -131,7 +131,7 @@ class Store:
         return self.root / "objects" / key[:2] / key
 
     def scratch_dir(self, key: str) -> Path:
-        return self.root / "scratch" / key
+        return self.scratch_root / key
 
     def lock_path(self, key: str) -> Path:
         return self.root / "locks" / f"{key}.lock"
@@ -143,6 +143,10 @@ class Store:
     @property
     def tmp_dir(self) -> Path:
         return self.root / "tmp"
+
+    @property
+    def scratch_root(self) -> Path:
+        return self.root / "scratch"
 
     # ---- queries
     def has(self, key: str) -> bool:
