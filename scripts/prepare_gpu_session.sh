@@ -6,9 +6,10 @@
 # - .whl/: manifold3d and coacd wheels for Python 3.12 at this machine's versions.
 # - .gpu_cache/warp_cache.tgz: the pipeline's CUDA kernels for sm_90 (scripts/precompile_cuda_kernels.py,
 #   about 7 min), rebuilt when sim/ or stages/ changed after it was made.
-# - .gpu_cache/resume.tgz: the preset's upstream through the task samples and evaluation task sets,
-#   computed here into .gpu_store (rest poses at `small` size: about 200 s) and packed less its
-#   artifacts over 8 MiB (the task samples' clouds, recomputed there in about 12 s).
+# - .gpu_cache/resume.tgz: .gpu_store packed less its artifacts over 8 MiB (the task samples' clouds,
+#   recomputed there in about 12 s). This script computes the preset's upstream into it through the task
+#   samples and evaluation task sets (rest poses at `small` size: about 200 s); whatever else the store
+#   holds travels too (session 6 added the `small` autoencoder and features, 85 min on this CPU).
 # Each step is skipped when its output is there and current. The seeds (.gpu_cache) travel with the
 # bundle's first call, which keeps a copy in /tmp/gpu_cache for gpu_pipeline.sh: the second call is full.
 set -euo pipefail
