@@ -22,7 +22,7 @@ def rows(store: Path) -> list[dict]:
         label = man["label"] + (f"[{man['partition']}]" if man.get("partition") is not None else "")
         torch_v = man.get("versions", {}).get("torch", "")
         out.append({"label": label, "started": man.get("started", ""), "seconds": man.get("duration_s", 0.0),
-                    "env_steps": s.get("env_steps"), "where": f"{man.get('host', '?')} (torch {torch_v})"})
+                    "env_steps": s.get("env_steps"), "where": f"{man.get('device', man.get('host', '?'))} (torch {torch_v})"})
     return sorted(out, key=lambda r: r["started"])
 
 

@@ -37,6 +37,8 @@ def test_second_run_is_all_hits_and_runs_no_stage_code(toy, capsys):
     rec = last_run(store)
     assert {n["state"] for n in rec["nodes"].values()} == {"hit"} and set(rec["nodes"]) == ALL
     assert capsys.readouterr().out.count("  hit ") == len(ALL)
+    manifests = [json.loads(m.read_text()) for m in store.glob("objects/*/*/manifest.json")]
+    assert manifests and all(m["device"].startswith("cpu (") for m in manifests)  # what made the bytes
 
 
 def test_param_change_reruns_that_stage_and_descendants_only(toy, capsys):

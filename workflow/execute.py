@@ -11,6 +11,7 @@ import importlib
 import json
 import logging
 import math
+import platform
 import shutil
 import socket
 import sys
@@ -91,6 +92,16 @@ def _device(gpu: bool) -> str:
     return "cuda" if torch.cuda.is_available() else "cpu"
 
 
+def _device_name(device: str) -> str:
+    """The machine a stage ran on, for its manifest: GPU physics is not bit-reproducible, so an
+    artifact made on another card (or the CPU) may differ in its bytes under the same key."""
+    if device.startswith("cuda"):
+        import torch
+
+        return torch.cuda.get_device_name(torch.device(device))
+    return f"cpu ({platform.processor() or platform.machine()})"
+
+
 def _stage_traceback(exc: BaseException) -> str:
     """The traceback from the stage's own `run` frame down (engine frames dropped)."""
     tb = exc.__traceback__.tb_next if exc.__traceback__ is not None else None
@@ -160,7 +171,7 @@ def _compute(store: Store, task: Task) -> Outcome:
         "code_version": c["code_version"], "sources_hash": c["sources_hash"], "params": c["params"],
         "inputs": task.inputs, "started": started, "finished": now_iso(),
         "versions": package_versions(tuple(dict.fromkeys(DEFAULT_PACKAGES + stage.packages)), release_only=False),
-        "duration_s": round(duration, 3), "host": socket.gethostname(),
+        "duration_s": round(duration, 3), "host": socket.gethostname(), "device": _device_name(ctx.device),
         "python": sys.version.split()[0],
     })
     shutil.rmtree(scratch, ignore_errors=True)
