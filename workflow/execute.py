@@ -99,7 +99,7 @@ def _device_name(device: str) -> str:
         import torch
 
         return torch.cuda.get_device_name(torch.device(device))
-    return f"cpu ({platform.processor() or platform.machine()})"
+    return f"cpu ({platform.machine()})"
 
 
 def _stage_traceback(exc: BaseException) -> str:
