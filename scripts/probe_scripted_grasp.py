@@ -6,7 +6,8 @@ Each world holds one object in its most frequent rest pose (yaw 0). The script s
 point over the object centre and down to `--above` metres over it (steps 0-50), closes the thumb
 then the fingers to sim.hand.POWER_GRASP_DEG (50-80) and lifts at half the root speed (80-199).
 Prints success (the env's own test: object centre within 5 cm of the goal) and the object's peak
-rise by category and by mass. A success rate far from 0 says a policy can learn these grasps with
+rise by category and by mass, and each world's peak constraint rows (the solver's nefc before the
+njmax cut), naming the objects that ask for more than --njmax. A success rate far from 0 says a policy can learn these grasps with
 this hand and these gains; objects the script cannot lift bound what RL has to discover.
 """
 
@@ -78,11 +79,13 @@ def main(argv: list[str] | None = None) -> None:
     open_a, closed_a = env.finger_actions({}), env.finger_actions(POWER_GRASP_DEG)
     peak = torch.full((len(chosen),), -1.0, device=env.device)
     overflow, kp = 0, env.keypoints()
+    rows = np.zeros(len(chosen), dtype=int)      # peak constraint rows each world asked for
     for t in range(env.cfg.episode_length - 1):
         _, _, _, info = env.step(scripted_action(env, kp, t, open_a, closed_a, a.above))
         kp = env.keypoints()
         peak = torch.maximum(peak, kp["rise"])
         overflow += int(info["contact_overflow"] > 0)
+        rows = np.maximum(rows, env.solver.mjw_data.nefc.numpy()[:len(chosen)])
     success, peak = info["success"].cpu().numpy(), peak.cpu().numpy()
     groups: dict[str, list[int]] = defaultdict(list)
     for k, i in enumerate(chosen):
@@ -97,6 +100,10 @@ def main(argv: list[str] | None = None) -> None:
             print(f"| {name} | {len(ks)} | {success[ks].mean():.2f} | {np.median(peak[ks]):.3f} |")
     print(f"| **all** | {len(chosen)} | {success.mean():.2f} | {np.median(peak):.3f} |")
     print(f"\nsteps with a solver buffer overflow (njmax {a.njmax}): {overflow} of {env.cfg.episode_length - 1}")
+    over = np.flatnonzero(rows > a.njmax)
+    print(f"peak constraint rows per world, median / p90 / max: {np.median(rows):.0f} / "
+          f"{np.percentile(rows, 90):.0f} / {rows.max()}; over njmax: {len(over)} objects "
+          + ", ".join(f"{meta[chosen[k]]['name']} ({rows[k]})" for k in over[np.argsort(-rows[over])]))
 
 
 if __name__ == "__main__":
