@@ -7,8 +7,9 @@ point over the object centre and down to `--above` metres over it (steps 0-50), 
 then the fingers to sim.hand.POWER_GRASP_DEG (50-80) and lifts at half the root speed (80-199).
 Prints success (the env's own test: object centre within 5 cm of the goal) and the object's peak
 rise by category and by mass, and each world's peak constraint rows (the solver's nefc before the
-njmax cut), naming the objects that ask for more than --njmax. A success rate far from 0 says a policy can learn these grasps with
-this hand and these gains; objects the script cannot lift bound what RL has to discover.
+njmax cut), naming the objects that ask for more than --njmax. A success rate far from 0 says a
+policy can learn these grasps with this hand and these gains; objects the script cannot lift bound
+what RL has to discover.
 """
 
 from __future__ import annotations
