@@ -37,9 +37,12 @@ python3 -m workflow.cli pack --store .gpu_store .gpu_cache/resume.tgz
 
 tree_bytes=$(git ls-files -z --cached --others --exclude-standard | du -cb --files0-from=- | tail -1 | cut -f1)
 limit=$((64 * 1024 * 1024))
-for call in "1 .gpu/a .gpu_cache" "2 .gpu/b .whl"; do
-  set -- $call
-  n=$1; shift
+carry1=(.gpu/a .gpu_cache)   # what each device call carries beside the working tree
+carry2=(.gpu/b .whl)
+quoted() { printf '"%s", ' "$@" | sed 's/, $//'; }
+for n in 1 2; do
+  declare -n carry="carry$n"
+  set -- "${carry[@]}"
   bytes=$(( $(du -cb "$@" | tail -1 | cut -f1) + tree_bytes ))
   echo "call $n carries $((bytes / 1024 / 1024)) MiB of $((limit / 1024 / 1024))"
   if [ "$bytes" -gt "$limit" ]; then
@@ -51,9 +54,9 @@ cat <<EOF
 
 Device calls, each at once after the last (a machine idle for 30 s is given back):
   1. run(command="bash .gpu/a/recv.sh && rm -rf /tmp/gpu_cache && cp -r .gpu_cache /tmp/gpu_cache",
-         carry=[".gpu/a", ".gpu_cache"])
+         carry=[$(quoted "${carry1[@]}")])
   2. run(command="bash .gpu/b/install.sh >/dev/null && . /tmp/site/env.sh && bash scripts/gpu_pipeline.sh $preset \$OUT 300",
-         carry=[".gpu/b", ".whl"])
+         carry=[$(quoted "${carry2[@]}")])
   3. run(command=". /tmp/site/env.sh && bash scripts/gpu_pipeline.sh $preset \$OUT 540"), again until status shows the report.
 After each: copy FILES_AT/resume.tgz to .gpu_cache/resume.tgz (a fresh machine then goes on from it),
 and read FILES_AT/light.tgz with scripts/stage_times.py and scripts/training_curves.py.
