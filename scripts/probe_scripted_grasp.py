@@ -7,9 +7,9 @@ point over the object centre and down to `--above` metres over it (steps 0-50), 
 then the fingers to sim.hand.POWER_GRASP_DEG (50-80) and lifts at half the root speed (80-199).
 Prints success (the env's own test: object centre within 5 cm of the goal) and the object's peak
 rise by category and by mass, and each world's peak constraint rows (the solver's nefc before the
-njmax cut), naming the objects that ask for more than --njmax. A success rate far from 0 says a
-policy can learn these grasps with this hand and these gains; objects the script cannot lift bound
-what RL has to discover.
+njmax cut, read after each control step's last substep), naming the objects that ask for more than
+--njmax. A success rate far from 0 says a policy can learn these grasps with this hand and these
+gains; objects the script cannot lift bound what RL has to discover.
 """
 
 from __future__ import annotations
@@ -80,13 +80,13 @@ def main(argv: list[str] | None = None) -> None:
     open_a, closed_a = env.finger_actions({}), env.finger_actions(POWER_GRASP_DEG)
     peak = torch.full((len(chosen),), -1.0, device=env.device)
     overflow, kp = 0, env.keypoints()
-    rows = np.zeros(len(chosen), dtype=int)      # peak constraint rows each world asked for
+    rows = np.zeros(len(chosen), dtype=int)      # peak constraint rows each world asked for (last substeps)
     for t in range(env.cfg.episode_length - 1):
         _, _, _, info = env.step(scripted_action(env, kp, t, open_a, closed_a, a.above))
         kp = env.keypoints()
         peak = torch.maximum(peak, kp["rise"])
         overflow += int(info["contact_overflow"] > 0)
-        rows = np.maximum(rows, env.solver.mjw_data.nefc.numpy()[:len(chosen)])
+        rows = np.maximum(rows, env.solver.mjw_data.nefc.numpy())
     success, peak = info["success"].cpu().numpy(), peak.cpu().numpy()
     groups: dict[str, list[int]] = defaultdict(list)
     for k, i in enumerate(chosen):
