@@ -19,4 +19,4 @@ step() {  # step NAME SECONDS CMD...: run CMD with a time limit, log to OUT/NAME
 step train_base 200 python3 scripts/bench_training.py --worlds 16384 --iterations 8 --objects 1 8
 step train_substeps2 100 python3 scripts/bench_training.py --worlds 16384 --iterations 8 --substeps 2
 step train_njmax512 100 python3 scripts/bench_training.py --worlds 16384 --iterations 8 --objects 8 --njmax 512
-step sim_state 90 python3 -m sim.bench --worlds 4096 16384 --steps 100
+step sim_state 120 python3 -m sim.bench --worlds 4096 16384 --steps 100 --peer mjwarp

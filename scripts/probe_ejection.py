@@ -1,6 +1,6 @@
 """How often does the hand fling the object off the table? One row per root-rotation servo stiffness.
 
-    python scripts/probe_ejection.py [--worlds 64] [--steps 190] [--ke 300 60 20] [--device cuda]
+    python scripts/probe_ejection.py [--worlds 64] [--steps 190] [--ke 300 60 20] [--substeps 4 2] [--device cuda]
 
 Drives every world with drifting random actions (a mean redrawn every 20 steps plus noise of the
 initial policy's std 0.8), fingers held open, for --steps control steps over sim.bench's primitives,
@@ -20,11 +20,11 @@ from sim.hand import DriveConfig
 from sim.objects import TaskTable
 
 
-def run(ke: float, worlds: int, steps: int, device: str | None) -> dict:
+def run(ke: float, worlds: int, steps: int, device: str | None, substeps: int = EnvConfig.substeps) -> dict:
     base = DriveConfig()
     drive = DriveConfig(root_angular_ke=ke, root_angular_kd=base.root_angular_kd * (ke / base.root_angular_ke) ** 0.5)
     objs = bench_objects(8)
-    env = GraspEnv(EnvConfig(num_worlds=worlds, device=device, drive=drive), objs, TaskTable.upright(objs))
+    env = GraspEnv(EnvConfig(num_worlds=worlds, device=device, drive=drive, substeps=substeps), objs, TaskTable.upright(objs))
     g = torch.Generator(device=env.device).manual_seed(0)
     peak = torch.zeros(worlds, device=env.device)
     mean = torch.zeros(worlds, 24, device=env.device)
@@ -36,7 +36,7 @@ def run(ke: float, worlds: int, steps: int, device: str | None) -> dict:
         env.step(a)
         peak = torch.maximum(peak, env.body_qd[:, env.scene.object_body, :3].norm(dim=-1))
     z = env.keypoints()["rise"]
-    return {"ke": ke, "kd": drive.root_angular_kd, "off": float((z < -0.1).float().mean()),
+    return {"ke": ke, "substeps": substeps, "kd": drive.root_angular_kd, "off": float((z < -0.1).float().mean()),
             "median": float(peak.median()), "p90": float(peak.quantile(0.9)), "max": float(peak.max())}
 
 
@@ -45,12 +45,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--worlds", type=int, default=64)
     p.add_argument("--steps", type=int, default=190)
     p.add_argument("--ke", type=float, nargs="+", default=[300.0, 60.0, 20.0])
+    p.add_argument("--substeps", type=int, nargs="+", default=[EnvConfig.substeps],
+                   help="physics substeps per 1/60 s control step (each a row)")
     p.add_argument("--device", default=None)
     a = p.parse_args(argv)
-    print(f"{'ke':>6} {'kd':>6} {'off table':>10} {'peak speed median':>18} {'p90':>6} {'max':>6}  [m/s]")
-    for ke in a.ke:
-        r = run(ke, a.worlds, a.steps, a.device)
-        print(f"{r['ke']:>6.0f} {r['kd']:>6.1f} {r['off']:>10.3f} {r['median']:>18.2f} {r['p90']:>6.2f} {r['max']:>6.2f}", flush=True)
+    print(f"{'ke':>6} {'substeps':>8} {'kd':>6} {'off table':>10} {'peak speed median':>18} {'p90':>6} {'max':>6}  [m/s]")
+    for ke, n in ((ke, n) for ke in a.ke for n in a.substeps):
+        r = run(ke, a.worlds, a.steps, a.device, n)
+        print(f"{r['ke']:>6.0f} {r['substeps']:>8} {r['kd']:>6.1f} {r['off']:>10.3f} {r['median']:>18.2f} {r['p90']:>6.2f} {r['max']:>6.2f}", flush=True)
 
 
 if __name__ == "__main__":

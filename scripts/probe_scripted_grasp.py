@@ -1,6 +1,6 @@
 """Can this hand lift a dataset's objects at all? A scripted top-down power grasp on each object.
 
-    python scripts/probe_scripted_grasp.py DATASET_DIR REST_POSES_DIR [--objects 40] [--split train] [--device cuda]
+    python scripts/probe_scripted_grasp.py DATASET_DIR REST_POSES_DIR [--objects 40] [--split train] [--substeps 4] [--device cuda]
 
 Each world holds one object in its most frequent rest pose (yaw 0). The script servoes the palm
 point over the object centre and down to `--above` metres over it (steps 0-50), closes the thumb
@@ -64,6 +64,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--split", default="train")
     p.add_argument("--above", type=float, default=0.02, help="palm point target height over the object centre [m]")
     p.add_argument("--njmax", type=int, default=EnvConfig.njmax, help="constraint rows per world")
+    p.add_argument("--substeps", type=int, default=EnvConfig.substeps, help="physics substeps per 1/60 s control step")
     p.add_argument("--device", default=None)
     a = p.parse_args(argv)
     meta = json.loads((a.dataset / "objects.json").read_text())
@@ -75,7 +76,7 @@ def main(argv: list[str] | None = None) -> None:
     subset = ObjectSet([objs.objects[i] for i in chosen])
     quat, z = most_frequent_poses(rest, chosen)
     tasks = TaskTable(np.arange(len(chosen)), quat, z, np.zeros(len(chosen)))
-    env = GraspEnv(EnvConfig(num_worlds=len(chosen), device=a.device, njmax=a.njmax), subset, tasks)
+    env = GraspEnv(EnvConfig(num_worlds=len(chosen), device=a.device, njmax=a.njmax, substeps=a.substeps), subset, tasks)
     env.reset(task_ids=torch.arange(len(chosen), device=env.device))
     open_a, closed_a = env.finger_actions({}), env.finger_actions(POWER_GRASP_DEG)
     peak = torch.full((len(chosen),), -1.0, device=env.device)

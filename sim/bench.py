@@ -4,6 +4,10 @@ Prints one row per world count: env steps/s state-only (and with point clouds), 
 control step split into physics (collision + solver substeps), observations + reward + resets, and
 the point cloud (the Warp ray caster). With --camera it also times the SensorCamera backend (Newton's
 SensorCamera renders the same 5 views per world, then back-projection and sampling), for comparison.
+With --peer mjwarp it also times the bare engine: MuJoCo Warp's own step on the model and data
+SolverMuJoCo built, holding the contacts of the env's last step, `substeps` times per control step
+in a CUDA graph, and prints the env's throughput as a share of that (what Newton's collision and
+state conversion plus the env cost over raw MJWarp physics).
 """
 
 from __future__ import annotations
@@ -52,7 +56,26 @@ def _timed(env: GraspEnv, fn, n: int) -> float:
     return (time.perf_counter() - t) / n * 1e3
 
 
-def run(worlds: int, steps: int, point_cloud: bool, camera: bool, device: str | None, **env_kw) -> dict:
+def _peer_mjwarp_ms(env: GraspEnv, n: int) -> float:
+    """ms per control step of MuJoCo Warp alone: `substeps` bare steps of the solver's mjw model/data
+    (the env's last contacts stay in the data), in a CUDA graph on GPU like the env's physics."""
+    solver = env.solver
+
+    def substeps():
+        for _ in range(env.cfg.substeps):
+            solver._mujoco_warp_step()
+
+    with wp.ScopedDevice(env.wp_device):
+        substeps()
+        if not env.wp_device.is_cuda:
+            return _timed(env, substeps, n)
+        with wp.ScopedCapture() as cap:
+            substeps()
+        return _timed(env, lambda: wp.capture_launch(cap.graph), n)
+
+
+def run(worlds: int, steps: int, point_cloud: bool, camera: bool, device: str | None, peer: str | None = None,
+        **env_kw) -> dict:
     objs = bench_objects()
     rng = np.random.default_rng(0)
     tasks = TaskTable.upright(objs, yaw=rng.uniform(-np.pi, np.pi, len(objs)))
@@ -68,6 +91,9 @@ def run(worlds: int, steps: int, point_cloud: bool, camera: bool, device: str | 
     row["physics_ms"] = _timed(env, env._simulate, max(steps // 4, 5))
     row["obs_ms"] = row["step_ms"] - row["physics_ms"]
     row["state_sps"] = worlds / row["step_ms"] * 1e3
+    if peer == "mjwarp":
+        row["peer_ms"] = _peer_mjwarp_ms(env, max(steps // 4, 5))
+        row["peer_ratio"] = row["peer_ms"] / row["step_ms"]
     if cloud is not None:
         cloud.compute()
         row["cloud_ms"] = _timed(env, cloud.compute, max(steps // 4, 5))
@@ -95,19 +121,23 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--device", default=None)
     p.add_argument("--substeps", type=int, default=EnvConfig.substeps, help="physics substeps per control step")
     p.add_argument("--collide-once", action="store_true", help="collision detection once per control step")
+    p.add_argument("--peer", choices=["mjwarp"], default=None,
+                   help="also time the bare engine (MuJoCo Warp's step on the same model) and print the ratio")
+    p.add_argument("--njmax", type=int, default=EnvConfig.njmax, help="constraint rows per world")
     a = p.parse_args(argv)
     dev = wp.get_device(a.device)
     name = torch.cuda.get_device_name(dev.ordinal) if dev.is_cuda else f"CPU ({dev.name})"
     print(f"device: {name}  warp {wp.__version__}  torch {torch.__version__}  substeps {a.substeps}  "
-          f"collide {'once' if a.collide_once else 'every substep'}")
-    head = f"{'worlds':>7} {'state sps':>11} {'cloud sps':>11} {'step ms':>8} {'physics':>8} {'obs+rew':>8} {'cloud ms':>9} {'camera ms':>9}"
+          f"collide {'once' if a.collide_once else 'every substep'}  njmax {a.njmax}")
+    head = f"{'worlds':>7} {'state sps':>11} {'cloud sps':>11} {'step ms':>8} {'physics':>8} {'obs+rew':>8} {'cloud ms':>9} {'camera ms':>9} {'mjwarp ms':>9} {'env/mjwarp':>10}"
     print(head)
     for w in a.worlds:
-        r = run(w, a.steps, a.point_cloud, a.camera, a.device, substeps=a.substeps,
-                collide_every_substep=not a.collide_once)
+        r = run(w, a.steps, a.point_cloud, a.camera, a.device, a.peer, substeps=a.substeps,
+                collide_every_substep=not a.collide_once, njmax=a.njmax)
         f = lambda k, fmt: format(r[k], fmt) if k in r else "-"
         print(f"{w:>7} {f('state_sps', '11.0f')} {f('cloud_sps', '11.0f'):>11} {f('step_ms', '8.2f')} {f('physics_ms', '8.2f')} "
-              f"{f('obs_ms', '8.2f')} {f('cloud_ms', '9.2f'):>9} {f('camera_ms', '9.2f'):>9}", flush=True)
+              f"{f('obs_ms', '8.2f')} {f('cloud_ms', '9.2f'):>9} {f('camera_ms', '9.2f'):>9} {f('peer_ms', '9.2f'):>9} "
+              f"{f('peer_ratio', '10.2f'):>10}", flush=True)
 
 
 if __name__ == "__main__":
