@@ -16,7 +16,7 @@ step() {  # step NAME SECONDS CMD...: run CMD with a time limit, log to OUT/NAME
   echo "$name: rc ${PIPESTATUS[0]} in $((SECONDS - t0)) s" | tee -a "$out/steps.txt"
   tail -n 6 "$out/$name.txt"
 }
-step train_base 200 python3 scripts/bench_training.py --worlds 16384 --iterations 8 --objects 1 8
-step train_substeps2 100 python3 scripts/bench_training.py --worlds 16384 --iterations 8 --substeps 2
-step train_njmax512 100 python3 scripts/bench_training.py --worlds 16384 --iterations 8 --objects 8 --njmax 512
-step sim_state 120 python3 -m sim.bench --worlds 4096 16384 --steps 100 --peer mjwarp
+step sim_state 100 python3 -m sim.bench --worlds 16384 --steps 100 --peer mjwarp
+step train_base 150 python3 scripts/bench_training.py --worlds 16384 --iterations 6 --objects 1 8
+step train_njmax512 70 python3 scripts/bench_training.py --worlds 16384 --iterations 6 --objects 8 --njmax 512
+step sim_collide_once 60 python3 -m sim.bench --worlds 16384 --steps 100 --collide-once
