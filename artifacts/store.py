@@ -56,6 +56,12 @@ def resolve_root(cli_value: str | os.PathLike | None = None) -> Path:
     return Path(value).expanduser().absolute()
 
 
+def add_store_arg(parser) -> None:
+    """The `--store DIR` option of every command that reads or writes a store (an argparse parser)."""
+    parser.add_argument("--store", metavar="DIR", default=None,
+                        help=f"store root (default: ${ENV_VAR}, else ./{DEFAULT_ROOT})")
+
+
 def _fsync_dir(path: Path) -> None:
     fd = os.open(path, os.O_RDONLY)
     try:

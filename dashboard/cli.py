@@ -10,7 +10,7 @@ from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from workflow.commands import add_store_arg
+    from artifacts.store import add_store_arg
 
     p = sub.add_parser("dashboard", help="serve the viser dashboard of a store (localhost only by default)")
     add_store_arg(p)

@@ -35,7 +35,7 @@ def _progress(items, desc=None):
 
 def _bench_generation(args) -> None:
     """Build the dataset into a temporary directory (sets args.dataset) and print its timings."""
-    from stages.dataset import DatasetParams, build_dataset
+    from stages.unidexgrasp.dataset import DatasetParams, build_dataset
     from stages.objects.artifact import read_dataset
 
     out = args.dataset = Path(tempfile.mkdtemp(prefix="bench_dataset_"))
@@ -96,7 +96,7 @@ def main() -> None:
         _table(rows, ("category", "objects", "ms/object", "total s"))
 
     if args.rest_poses:
-        from stages.rest_poses import RestPoseParams, compute_rest_poses
+        from stages.unidexgrasp.rest_poses import RestPoseParams, compute_rest_poses
         if args.subset:
             a, b = (int(x) for x in args.subset.split(":"))
             ds = Dataset(ds.objects[a:b], ds.visual[a:b], ds.pieces[a:b])

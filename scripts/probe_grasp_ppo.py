@@ -21,7 +21,7 @@ from sim.bench import bench_objects
 from sim.env import EnvConfig, GraspEnv
 from sim.objects import ObjectSet, TaskTable
 from stages.algo.ppo import PPO, PPOConfig
-from stages.grasp_ppo import PolicyParams, new_state_policy
+from stages.unidexgrasp.grasp_ppo import PolicyParams, new_state_policy
 
 TERMS = ("reach_palm", "reach_fingers", "lift", "move", "bonus")
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from stages.dataset import DatasetParams, build_dataset
 from stages.objects.artifact import read_dataset
 from stages.objects.families import FAMILIES
 from stages.objects.geometry import is_convex
+from stages.unidexgrasp.dataset import DatasetParams, build_dataset
 
 SMALL = dict(n_train=60, n_test_seen=12, n_test_unseen=10)
 

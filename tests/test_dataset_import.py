@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from stages.dataset import DatasetParams, build_dataset, with_folder_hash
 from stages.objects.artifact import read_dataset
 from stages.objects.decompose import CoacdParams, decompose
 from stages.objects.geometry import is_convex
+from stages.unidexgrasp.dataset import DatasetParams, build_dataset, with_folder_hash
 
 
 @pytest.fixture

@@ -10,7 +10,7 @@ import torch
 
 pytest.importorskip("metaworld")
 
-from sim.metaworld_env import MetaWorldConfig, MetaWorldVecEnv, _metaworld, task_names  # noqa: E402
+from stages.metaworld.env import MetaWorldConfig, MetaWorldVecEnv, _metaworld, task_names  # noqa: E402
 
 REACH, WINDOW_CLOSE = 0, 9
 

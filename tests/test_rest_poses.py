@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from stages.dataset import DatasetParams, dataset_stage
 from stages.objects.artifact import read_dataset
 from stages.objects.drop import lowest_point, quat_to_matrix
-from stages.rest_poses import RestPoseParams, remove_yaw, rest_poses_stage, simulate_rest_poses
+from stages.unidexgrasp.dataset import DatasetParams, dataset_stage
+from stages.unidexgrasp.rest_poses import RestPoseParams, remove_yaw, rest_poses_stage, simulate_rest_poses
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +56,7 @@ def test_yaw_removed_keeps_the_up_direction():
 
 
 def test_a_killed_run_resumes_after_its_last_batch_with_the_same_poses(poses, tmp_path, monkeypatch):
-    import stages.rest_poses as rp
+    import stages.unidexgrasp.rest_poses as rp
     from artifacts.checkpoint import Checkpointer
 
     ds, _, _ = poses

@@ -6,12 +6,12 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from sim.constants import CAMERA_EYES
-from stages.dataset import DatasetParams, dataset_stage
-from stages.envs import EnvParams
 from stages.objects.artifact import read_dataset
 from stages.objects.drop import quat_to_matrix
-from stages.rest_poses import RestPoseParams, rest_poses_stage
-from stages.task_samples import TaskSampleParams, task_samples_stage
+from stages.unidexgrasp.dataset import DatasetParams, dataset_stage
+from stages.unidexgrasp.envs import EnvParams
+from stages.unidexgrasp.rest_poses import RestPoseParams, rest_poses_stage
+from stages.unidexgrasp.task_samples import TaskSampleParams, task_samples_stage
 
 
 @pytest.fixture(scope="module")

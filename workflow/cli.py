@@ -1,23 +1,22 @@
 """The `workflow` command line.
 
-Subcommands live in `workflow/commands/`, one module per topic. Every module there that defines
-`register(subparsers)` is picked up automatically, so adding a subcommand (`import-meshes`,
-`dashboard`, `export-rrd`, ...) means adding one file:
+The engine's subcommands live in `workflow/commands/`, one module per topic; every module there
+that defines `register(subparsers)` is picked up automatically. An experiment's own verbs
+(`import-meshes`) and the dashboard's are registered through the registry (workflow/registry.py)
+as "module:function" of such a `register`:
 
-    # workflow/commands/dashboard.py
-    from workflow.commands import add_store_arg
-
+    # stages/unidexgrasp/cli.py, registered as "stages.unidexgrasp.cli:register"
     def register(sub) -> None:
-        p = sub.add_parser("dashboard", help="serve the viser dashboard")
+        from artifacts.store import add_store_arg
+
+        p = sub.add_parser("import-meshes", help="import a folder of meshes as a dataset artifact")
         add_store_arg(p)
-        p.add_argument("--port", type=int, default=8080)
-        p.set_defaults(func=_main)
+        p.set_defaults(func=main)
 
-    def _main(args) -> int:          # returns the exit code
-        from dashboard.app import serve   # import heavy things inside the handler
-        return serve(args.store, args.port)
+    def main(args) -> int:           # returns the exit code; import heavy things in here
+        ...
 
-Keep module imports light: every module is imported whenever `workflow` starts.
+Keep those modules' imports light: every one is imported whenever `workflow` starts.
 """
 
 from __future__ import annotations
@@ -29,6 +28,7 @@ import signal
 import sys
 
 import workflow.commands
+from workflow.registry import import_function, registry
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -38,21 +38,28 @@ def build_parser() -> argparse.ArgumentParser:
         mod = importlib.import_module(f"workflow.commands.{info.name}")
         if hasattr(mod, "register"):
             mod.register(sub)
+    for spec in registry().all_commands():
+        import_function(spec, "command")(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     from artifacts.store import StoreError
     from workflow.config import ConfigError
+    from workflow.registry import RegistryError
 
     if argv is None:
         signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # `workflow ls | head` exits quietly
     argv = sys.argv[1:] if argv is None else argv
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except RegistryError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     args.argv = argv
     try:
         return int(args.func(args) or 0)
-    except (ConfigError, StoreError) as e:
+    except (ConfigError, RegistryError, StoreError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
 

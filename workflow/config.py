@@ -3,14 +3,15 @@
 A config file names its pipeline and fills the pipeline's config dataclass (the annotation of
 `build`'s first parameter):
 
-    pipeline = "workflow.pipelines.unidexgrasp:build"   # "module:function"
-    preset = "small"                                    # optional: start from a preset
+    pipeline = "stages.unidexgrasp.pipeline:build"   # "module:function", registered (workflow.registry)
+    preset = "small"                                 # optional: start from a preset (a name, not a path)
     [ppo]
     iterations = 20
 
-`workflow run smoke` loads `workflow/presets/smoke.toml`. Unknown keys and values of the wrong
-type are errors naming the key path and the valid keys or choices. `--set ppo.iterations=5`
-overrides one value (parsed as a TOML value).
+`workflow run smoke` loads the preset `smoke.toml` of the experiment that registers it
+(`stages/unidexgrasp/presets/`). Unknown keys and values of the wrong type are errors naming the
+key path and the valid keys or choices. `--set ppo.iterations=5` overrides one value (parsed as a
+TOML value).
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import enum
-import importlib
 import inspect
+import re
 import tomllib
 import types
 import typing
@@ -27,8 +28,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-PRESETS_DIR = Path(__file__).resolve().parent / "presets"
+from workflow.registry import Experiment, RegistryError, import_function, registry
+
 RESERVED = ("pipeline", "preset")
+PRESET_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
+"""What a preset name may be: no path separators, no dots, so it stays inside its preset folder."""
 
 
 class ConfigError(ValueError):
@@ -41,13 +45,27 @@ class LoadedConfig:
     """The preset name or the file path given on the command line."""
     pipeline: str
     """"module:function" of the pipeline's `build(cfg, g)`."""
+    experiment: Experiment
+    """The registered experiment the pipeline belongs to."""
     build: Callable
     cfg: Any
     """The filled config dataclass."""
 
 
 def list_presets() -> list[str]:
-    return sorted(p.stem for p in PRESETS_DIR.glob("*.toml"))
+    """Every registered experiment's preset names."""
+    try:
+        return sorted(registry().presets())
+    except RegistryError as e:
+        raise ConfigError(str(e)) from None
+
+
+def _preset(name: str) -> Path:
+    presets = list_presets()
+    if not PRESET_NAME.fullmatch(name) or name not in presets:
+        raise ConfigError(f"unknown preset {name!r}; presets: {', '.join(presets) or '(none)'} "
+                          f"(or give a .toml/.yaml file on the command line)")
+    return registry().presets()[name]
 
 
 def _read_file(path: Path) -> dict:
@@ -72,16 +90,13 @@ def _read_file(path: Path) -> dict:
 
 
 def _locate(spec: str) -> Path:
+    """A config file given on the command line, else a preset by name."""
     p = Path(spec)
     if p.suffix in (".toml", ".yaml", ".yml") or p.exists():
         if not p.is_file():
             raise ConfigError(f"config file {spec} does not exist")
         return p
-    preset = PRESETS_DIR / f"{spec}.toml"
-    if not preset.is_file():
-        raise ConfigError(f"unknown preset {spec!r}; presets: {', '.join(list_presets()) or '(none)'} "
-                          f"(or give a .toml/.yaml file)")
-    return preset
+    return _preset(spec)
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -91,8 +106,7 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
-def _load_raw(spec: str, chain: tuple[str, ...] = ()) -> dict:
-    path = _locate(spec)
+def _load_raw(path: Path, spec: str, chain: tuple[str, ...] = ()) -> dict:
     if str(path.resolve()) in chain:
         raise ConfigError(f"config {spec}: presets include each other in a cycle")
     data = _read_file(path)
@@ -100,7 +114,7 @@ def _load_raw(spec: str, chain: tuple[str, ...] = ()) -> dict:
     if base is not None:
         if not isinstance(base, str):
             raise ConfigError(f"config {spec}: 'preset' must be a preset name")
-        data = _merge(_load_raw(base, chain + (str(path.resolve()),)), data)
+        data = _merge(_load_raw(_preset(base), base, chain + (str(path.resolve()),)), data)
     return data
 
 
@@ -121,35 +135,31 @@ def _set_override(data: dict, assignment: str) -> None:
     d[leaf] = value
 
 
-def load_pipeline(spec: str) -> tuple[Callable, type]:
-    """`build` and its config dataclass from "module:function"."""
-    if not isinstance(spec, str) or spec.count(":") != 1:
-        raise ConfigError(f"pipeline {spec!r}: write it as \"module:function\"")
-    mod_name, fn_name = spec.split(":")
+def load_pipeline(spec: str) -> tuple[Experiment, Callable, type]:
+    """The experiment registering "module:function", its `build`, and build's config dataclass.
+    Only a registered pipeline is imported."""
     try:
-        mod = importlib.import_module(mod_name)
-    except ImportError as e:
-        raise ConfigError(f"pipeline {spec!r}: module {mod_name} does not import ({e})") from e
-    fn = getattr(mod, fn_name, None)
-    if not callable(fn):
-        raise ConfigError(f"pipeline {spec!r}: {mod_name} has no function {fn_name}")
+        experiment = registry().experiment_of(spec)
+        fn = import_function(spec, "pipeline")
+    except RegistryError as e:
+        raise ConfigError(str(e)) from None
     first = next(iter(inspect.signature(fn).parameters), None)
     cls = typing.get_type_hints(fn).get(first) if first else None
     if cls is None or not dataclasses.is_dataclass(cls):
         raise ConfigError(f"pipeline {spec!r}: annotate build's first parameter with its config dataclass")
-    return fn, cls
+    return experiment, fn, cls
 
 
 def load_config(spec: str, overrides: list[str] | tuple[str, ...] = ()) -> LoadedConfig:
     """Load a preset name or a TOML/YAML file into the named pipeline's config dataclass."""
-    data = _load_raw(spec)
+    data = _load_raw(_locate(spec), spec)
     for o in overrides:
         _set_override(data, o)
     pipeline = data.pop("pipeline", None)
     if pipeline is None:
         raise ConfigError(f"config {spec} names no pipeline; add pipeline = \"module:function\"")
-    build, cls = load_pipeline(pipeline)
-    return LoadedConfig(spec, pipeline, build, from_dict(cls, data))
+    experiment, build, cls = load_pipeline(pipeline)
+    return LoadedConfig(spec, pipeline, experiment, build, from_dict(cls, data))
 
 
 def _fmt(v: Any) -> str:

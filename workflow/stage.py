@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
@@ -16,7 +15,8 @@ from workflow.keys import DEFAULT_PACKAGES
 
 @dataclass(frozen=True)
 class Stage:
-    """A cacheable step. Declare it at module level so workers can import it by module path."""
+    """A cacheable step. Declare it at module level of the module that defines its `run`: workers
+    import the stage from there, and that module's imports are the stage's code identity."""
 
     name: str
     """Stage name: part of the cache key and of metric topics."""
@@ -33,16 +33,15 @@ class Stage:
     packages: tuple[str, ...] | list[str] = DEFAULT_PACKAGES
     """Packages whose release enters the key: those the stage's result depends on (a mesh-only
     stage names trimesh, not torch, so a torch upgrade does not rebuild the dataset)."""
-    module: str = field(default="", compare=False)
-    """The module declaring the stage (found automatically); workers import the stage from it."""
+    module: str = field(init=False, compare=False)
+    """`run.__module__`: the module declaring the stage; workers import the stage from it."""
 
     def __post_init__(self) -> None:
         if not dataclasses.is_dataclass(self.params):
             raise TypeError(f"stage {self.name!r}: params must be a dataclass type, got {self.params!r}")
         object.__setattr__(self, "sources", tuple(self.sources))
         object.__setattr__(self, "packages", tuple(self.packages))
-        if not self.module:  # frame 0: __post_init__, 1: the dataclass __init__, 2: the declaration
-            object.__setattr__(self, "module", sys._getframe(2).f_globals.get("__name__", self.run.__module__))
+        object.__setattr__(self, "module", self.run.__module__)
 
 
 def _progress(iterable: Iterable | int | None = None, desc: str | None = None, **kw: Any):

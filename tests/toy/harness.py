@@ -10,6 +10,7 @@ from collections import Counter
 from pathlib import Path
 
 TESTS_DIR = Path(__file__).resolve().parent.parent
+ROOT = TESTS_DIR.parent
 
 
 def write_config(path: Path, **sections) -> Path:
@@ -27,7 +28,7 @@ def write_config(path: Path, **sections) -> Path:
 
 
 def env(log: Path) -> dict:
-    e = dict(os.environ, TOY_EXEC_LOG=str(log), PYTHONPATH=str(TESTS_DIR))
+    e = dict(os.environ, TOY_EXEC_LOG=str(log), PYTHONPATH=os.pathsep.join([str(TESTS_DIR), str(ROOT)]))
     e.pop("DEXFORGE_STORE", None)
     return e
 

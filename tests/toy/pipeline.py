@@ -169,3 +169,12 @@ def build(cfg: ToyConfig, g) -> None:
         prev = g.node(refine_stage, cfg.refine, label=f"iter{i}.refine", inputs={"previous": prev})
         if g.result(prev)["saturated"]:
             break
+
+
+def compare_row(nodes: list) -> dict[str, str] | None:
+    """`workflow compare`'s row of a toy config: the merge value and the last refine value."""
+    done = {n.label: n.summary for n in nodes if n.summary is not None}
+    refines = [label for label in done if label.endswith(".refine")]
+    if "merge" not in done or not refines:
+        return None
+    return {"merge": f"{done['merge']['value']:g}", "refined": f"{done[refines[-1]]['value']:g}"}

@@ -1,48 +1,61 @@
-"""`workflow compare CONFIG...`: the ablation table, the final policies of several configs side by side.
+"""`workflow compare CONFIG...`: the ablation table, the final results of several configs side by side.
 
-Each config is resolved from the cache only (like `workflow status`); a config whose report is not
-computed yet is listed as such. Variants of one preset share their upstream artifacts, so
-running them one after the other recomputes only what each changes.
+Each config is resolved from the cache only (like `workflow status`) and its experiment's registered
+`compare_row` turns the resolved nodes into the config's row; a config whose result is not computed
+yet is listed as "not run". Configs of different experiments share one table (each fills its own
+columns). Variants of one preset share their upstream artifacts, so running them one after the other
+recomputes only what each changes.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from workflow.commands import add_store_arg
+from artifacts.store import add_store_arg
 
 
 def register(sub) -> None:
-    p = sub.add_parser("compare", help="ablation table: final success of several configs from their reports")
+    p = sub.add_parser("compare", help="ablation table: the final results of several configs, from the cache")
     p.add_argument("configs", nargs="+", metavar="CONFIG", help="preset names or config files")
     p.add_argument("--out", metavar="DIR", default=None, help="also write ablation.md and ablation.csv here")
     add_store_arg(p)
     p.set_defaults(func=_compare)
 
 
-def report_summary(spec: str, store) -> dict | None:
-    """The report node's summary of a config, from the cache; None if it is not computed yet."""
-    from workflow.config import load_config
+def compare_row(spec: str, store) -> dict[str, str] | None:
+    """The config's row from the cache (its experiment's `compare_row`); None if not computed yet."""
+    from workflow.config import ConfigError, load_config
     from workflow.graph import Graph, Pending
+    from workflow.registry import import_function
 
     loaded = load_config(spec)
+    if loaded.experiment.compare is None:
+        raise ConfigError(f"config {spec}: experiment {loaded.experiment.name} registers no compare logic")
+    row_of = import_function(loaded.experiment.compare, "compare")
     g = Graph(store, status_only=True, out=lambda s: None)
     try:
         loaded.build(loaded.cfg, g)
     except Pending:
         return None
-    node = next((n for n in g.nodes if n.stage.name == "report"), None)
-    if node is None or not store.has(node.key):
-        return None
-    return store.open(node.key).summary
+    g.flush()
+    return row_of(g.nodes)
+
+
+def comparison_table(rows: dict[str, dict[str, str] | None]) -> list[list[str]]:
+    """One row per config; the columns are every row's, in first-seen order ("—" where a row has none)."""
+    columns = list(dict.fromkeys(c for r in rows.values() if r for c in r)) or ["result"]
+    table = [["config", *columns]]
+    for name, row in rows.items():
+        table.append([name] + (["not run"] * len(columns) if row is None else [row.get(c, "—") for c in columns]))
+    return table
 
 
 def _compare(args) -> int:
     from artifacts.store import Store
-    from stages.report import ablation_table, markdown, write_csv
+    from artifacts.tables import markdown, write_csv
 
     store = Store(args.store)
-    table = ablation_table({spec: report_summary(spec, store) for spec in args.configs})
+    table = comparison_table({spec: compare_row(spec, store) for spec in args.configs})
     print(markdown(table))
     if args.out:
         out = Path(args.out)

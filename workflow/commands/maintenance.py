@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from workflow.commands import add_store_arg
+from artifacts.store import add_store_arg
 
 
 def register(sub) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from workflow.commands import add_store_arg
+from artifacts.store import add_store_arg
 
 
 def register(sub) -> None:

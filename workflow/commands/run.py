@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from workflow.commands import add_store_arg
+from artifacts.store import add_store_arg
 
 
 def _config_args(p) -> None:
-    p.add_argument("config", metavar="CONFIG", help="a preset name (see workflow/presets/) or a .toml/.yaml file")
+    p.add_argument("config", metavar="CONFIG", help="a preset name (an unknown one lists them) or a .toml/.yaml file")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config value, e.g. --set ppo.iterations=5 (repeatable)")
     p.add_argument("--force", action="append", default=[], metavar="STAGE",

@@ -1,0 +1,34 @@
+"""Meta-World's fixed benchmark goals as an artifact, shared by every Meta-World training stage.
+
+`goals.npz`: one (50, D) float64 array of Meta-World rand_vecs per task name (D differs by task).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from stages.metaworld.env import benchmark_goals
+from workflow.stage import Stage
+
+VERSIONS = "metaworld==3.0.0"
+"""code_version of the Meta-World stages: the library's behaviour enters their keys through it."""
+
+
+@dataclass
+class GoalParams:
+    benchmark: str = "MT10"
+    """"MT10" or "MT50"."""
+    seed: int = 0
+    """Meta-World's benchmark seed (fixes the 50 goals of every task)."""
+
+
+def run_goals(ctx, inputs, p: GoalParams) -> dict:
+    goals = benchmark_goals(p.benchmark, p.seed)
+    np.savez(ctx.out_dir / "goals.npz", **goals)
+    return {"benchmark": p.benchmark, "tasks": list(goals), "goals_per_task": int(next(iter(goals.values())).shape[0])}
+
+
+goals_stage = Stage("metaworld_goals", GoalParams, run_goals, code_version=VERSIONS,
+                    sources=["stages/metaworld/goals.py", "stages/metaworld/env.py"])

@@ -1,0 +1,53 @@
+"""Building the grasping environment for a stage from its dataset artifact and task table."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from artifacts.store import Artifact
+from sim.env import EnvConfig, GraspEnv
+from sim.objects import ObjectSet, TaskTable
+from stages.unidexgrasp.tasks import object_set
+
+_ROOT = Path(__file__).resolve().parent.parent
+SIM_SOURCES = tuple(sorted(str(p.relative_to(_ROOT)) for p in (_ROOT / "sim").glob("*.py")
+                           if p.name not in ("bench.py", "metaworld_env.py")))
+"""The grasping environment's source files (what its stages' cache keys hash): sim/ without the
+benchmark script and the Meta-World adapter."""
+
+
+@dataclass
+class EnvParams:
+    """The environment settings a stage chooses (the rest are sim.env.EnvConfig's defaults)."""
+
+    num_worlds: int = 64
+    """Parallel worlds."""
+    substeps: int = 4
+    """Physics substeps per 60 Hz control step (even)."""
+    solver_iterations: int = 30
+    """SolverMuJoCo iterations."""
+    episode_length: int = 200
+    """Control steps per episode (paper: 200)."""
+
+    def __post_init__(self):
+        if self.num_worlds < 1:
+            raise ValueError(f"env.num_worlds must be >= 1, got {self.num_worlds}")
+
+
+def make_env(dataset: Artifact, tasks: TaskTable, params: EnvParams, device: str,
+             point_cloud: bool = False, seed: int = 0, num_worlds: int | None = None, stagger: bool = False) -> GraspEnv:
+    """A GraspEnv over the objects `tasks` uses (a subset of the dataset's) that draws from `tasks`.
+    `stagger` starts the first episodes at random progress (training: every rollout then sees finished
+    episodes and resets spread out; evaluation and sampling keep it off)."""
+    objects = object_set(dataset)
+    used = np.unique(tasks.object_index)
+    subset = ObjectSet([objects.objects[i] for i in used])
+    tasks = replace(tasks, object_index=np.searchsorted(used, tasks.object_index))
+    cfg = EnvConfig(num_worlds=num_worlds or params.num_worlds, device=device, point_cloud=point_cloud,
+                    episode_length=params.episode_length, substeps=params.substeps,
+                    solver_iterations=params.solver_iterations, seed=seed,
+                    stagger_first_episode=stagger)
+    return GraspEnv(cfg, subset, tasks)

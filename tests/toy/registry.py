@@ -1,0 +1,8 @@
+"""The test pipelines, registered for the engine ($DEXFORGE_EXPERIMENTS names this module in tests)."""
+
+from workflow.registry import Experiment
+
+EXPERIMENTS = (
+    Experiment("toy", pipelines=("toy.pipeline:build", "test_ray_retry:build"),
+               compare="toy.pipeline:compare_row"),
+)
