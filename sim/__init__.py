@@ -1,23 +1,10 @@
 """The batched tabletop grasping environment on Newton/Warp.
 
-`from sim import GraspEnv, EnvConfig, ObjectSet, TaskTable, load_object_set` resolves lazily, so
-`sim.constants` does not pull in Newton.
+Import from the modules (`from sim.env import GraspEnv`, `from sim.objects import ObjectSet`): this
+file re-exports nothing, so a stage importing `sim.constants` depends on that file alone, not on
+the whole environment (workflow/sources.py follows every import a package's `__init__` makes).
 """
 
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING  # else Warp prints a line for every kernel module it loads
-
-__all__ = ["GraspEnv", "EnvConfig", "ObjectSet", "TaskTable", "load_object_set"]
-
-
-def __getattr__(name):
-    if name in ("GraspEnv", "EnvConfig"):
-        from sim import env
-
-        return getattr(env, name)
-    if name in ("ObjectSet", "TaskTable", "load_object_set"):
-        from sim import objects
-
-        return getattr(objects, name)
-    raise AttributeError(f"module 'sim' has no attribute {name!r}")

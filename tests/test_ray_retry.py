@@ -1,4 +1,4 @@
-"""Issue 8, acceptance 2 and the N-GPU placement, on CPU.
+"""A worker killed mid-stage reruns from its checkpoint under ray and process; N-GPU placement. On CPU.
 
 A partitioned, checkpointed specialist-like stage: on its first attempt partition 1 kills its own
 worker process (SIGKILL) right after saving a checkpoint. Under `ray` (Ray reruns the task) and
@@ -80,8 +80,7 @@ def run_specialist(ctx, inputs, p: SpecialistParams) -> dict:
     return {"total": round(float(w), 4), "resumed_from": start}
 
 
-specialist_stage = Stage("toy_specialist", SpecialistParams, run_specialist, gpu=True,
-                         sources=["tests/test_ray_retry.py", "tests/toy/pipeline.py"])
+specialist_stage = Stage("toy_specialist", SpecialistParams, run_specialist, gpu=True)
 
 
 @dataclass

@@ -9,9 +9,10 @@ import pytest
 import torch
 import trimesh
 
-from sim import EnvConfig, GraspEnv, ObjectSet, TaskTable
 from sim.constants import GOAL_HEIGHT, TABLE_TOP_Z
+from sim.env import EnvConfig, GraspEnv
 from sim.meshes import MeshError, validate_mesh
+from sim.objects import ObjectSet, TaskTable
 
 
 def _objects() -> ObjectSet:

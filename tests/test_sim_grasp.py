@@ -6,9 +6,10 @@ import numpy as np
 import torch
 import trimesh
 
-from sim import EnvConfig, GraspEnv, ObjectSet, TaskTable
 from sim.constants import TABLE_TOP_Z
+from sim.env import EnvConfig, GraspEnv
 from sim.hand import POWER_GRASP_DEG
+from sim.objects import ObjectSet, TaskTable
 
 
 def _script(step: int, open_a: torch.Tensor, closed_a: torch.Tensor, close: bool) -> torch.Tensor:

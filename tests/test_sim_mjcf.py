@@ -5,8 +5,9 @@ from __future__ import annotations
 import torch
 import trimesh
 
-from sim import EnvConfig, GraspEnv, ObjectSet, TaskTable
+from sim.env import EnvConfig, GraspEnv
 from sim.hand import MJCFHand
+from sim.objects import ObjectSet, TaskTable
 
 
 def _finger(i: int, y: float) -> str:

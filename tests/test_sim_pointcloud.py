@@ -8,8 +8,9 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 import newton
-from sim import EnvConfig, GraspEnv, ObjectSet, TaskTable
 from sim.constants import CAMERA_EYES, TABLE_TOP_Z
+from sim.env import EnvConfig, GraspEnv
+from sim.objects import ObjectSet, TaskTable
 from sim.pointcloud import CloudConfig
 
 HALF = np.array([0.03, 0.02, 0.015])

@@ -134,7 +134,7 @@ def test_metrics_truncated_anywhere_reads_a_prefix(tmp_path):
 
 
 def test_metrics_of_a_killed_writer_are_readable(tmp_path):
-    """Acceptance 7: a SIGKILLed writer's file reads up to its last complete message."""
+    """A SIGKILLed metrics writer's file reads up to its last complete message."""
     path = tmp_path / "m.mcap"
     code = textwrap.dedent(f"""
         import time

@@ -25,7 +25,8 @@ def toy(tmp_path, monkeypatch):
 
 
 def test_second_run_is_all_hits_and_runs_no_stage_code(toy, capsys):
-    """Acceptance 1."""
+    """A second run of one config is all cache hits and runs no stage code; manifests name the machine
+    that made the bytes."""
     tmp, store, log, run = toy
     cfg = write_config(tmp / "toy.toml", train={"steps": 3})
     assert run(cfg) == 0
@@ -42,7 +43,7 @@ def test_second_run_is_all_hits_and_runs_no_stage_code(toy, capsys):
 
 
 def test_param_change_reruns_that_stage_and_descendants_only(toy, capsys):
-    """Acceptance 2."""
+    """A param change misses that stage and its descendants only, and status names the param."""
     tmp, store, log, run = toy
     assert run(write_config(tmp / "a.toml", train={"steps": 2})) == 0
     changed = write_config(tmp / "b.toml", train={"steps": 2}, power={"power": 3})
@@ -127,8 +128,8 @@ def test_declaration_errors(tmp_path):
         g.node(power_stage, MergeParams(), label="p2")
     with pytest.raises(ValueError, match="two different stages are named 'toy_power'"):
         g.node(replace(power_stage, code_version="2"), PowerParams(), label="p3", inputs={"source": src})
-    with pytest.raises(FileNotFoundError, match="declares source 'no/such.py'"):
-        g.node(replace(source_stage, name="other", sources=("no/such.py",)), label="x")
+    with pytest.raises(FileNotFoundError, match="declares extra source 'no/such.py'"):
+        g.node(replace(source_stage, name="other", extra_sources=("no/such.py",)), label="x")
 
 
 def test_until_runs_what_every_pattern_needs_and_a_typo_runs_nothing_more(toy, capsys):

@@ -1,4 +1,4 @@
-"""Acceptance 6: a 3-partition fan-out with a fan-in gives identical keys under every executor."""
+"""A 3-partition fan-out with a fan-in gives identical keys under every executor."""
 
 from __future__ import annotations
 

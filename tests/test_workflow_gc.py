@@ -1,4 +1,4 @@
-"""`workflow verify` (acceptance 5) and `workflow gc` (scoped, lineage-preserving)."""
+"""`workflow verify` (a corrupt artifact is named, never used) and `workflow gc` (scoped, lineage-preserving)."""
 
 from __future__ import annotations
 

@@ -21,7 +21,8 @@ def _wait_for(pred, timeout: float = 60.0) -> None:
 
 
 def test_sigkill_leaves_no_false_hit_and_resume_skips_done_work(tmp_path):
-    """Acceptances 3 and 7."""
+    """A SIGKILLed run leaves no false hit and readable live metrics; the rerun resumes from the newest
+    checkpoint, redoes no finished step and ends where an uninterrupted run would."""
     log, store_dir = tmp_path / "exec.log", tmp_path / "store"
     steps, lr = 100, 0.1
     cfg = write_config(tmp_path / "toy.toml", max_iterations=1, train={"steps": steps, "lr": lr, "sleep_s": 0.04})
@@ -41,7 +42,7 @@ def test_sigkill_leaves_no_false_hit_and_resume_skips_done_work(tmp_path):
     ckpt_steps = Checkpointer(store.scratch_dir(key)).steps()
     assert len(ckpt_steps) >= 2  # the last two (a third only if killed between save and prune)
     done_before = len(train_steps())
-    # acceptance 7: the killed stage's live metrics read up to the last complete message
+    # the killed stage's live metrics read up to the last complete message
     live = read_metrics(store.scratch_dir(key) / "metrics.mcap")["/metrics/toy_train/-"]
     assert [m["iteration"] for m in live] == list(range(len(live)))
     assert ckpt_steps[0] <= len(live) <= done_before  # metrics are flushed before each checkpoint
@@ -68,7 +69,7 @@ def test_sigkill_leaves_no_false_hit_and_resume_skips_done_work(tmp_path):
 
 
 def test_two_concurrent_runs_compute_each_key_once(tmp_path):
-    """Acceptance 4."""
+    """Two concurrent runs of one config compute each key once; the other waits and hits."""
     log, store_dir = tmp_path / "exec.log", tmp_path / "store"
     cfg = write_config(tmp_path / "toy.toml", source={"sleep_s": 0.5}, train={"steps": 8, "sleep_s": 0.05})
     procs = [popen("run", str(cfg), "--store", str(store_dir), log=log) for _ in range(2)]

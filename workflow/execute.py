@@ -168,7 +168,8 @@ def _compute(store: Store, task: Task) -> Outcome:
     c = task.components
     store.publish(task.key, staging, {
         "stage": stage.name, "partition": task.partition, "label": task.label,
-        "code_version": c["code_version"], "sources_hash": c["sources_hash"], "params": c["params"],
+        "key_format": c["key_format"], "code_version": c["code_version"], "sources_hash": c["sources_hash"],
+        "params": c["params"],
         "inputs": task.inputs, "started": started, "finished": now_iso(),
         "versions": package_versions(tuple(dict.fromkeys(DEFAULT_PACKAGES + stage.packages)), release_only=False),
         "duration_s": round(duration, 3), "host": socket.gethostname(), "device": _device_name(ctx.device),

@@ -22,7 +22,8 @@ from typing import Any, Callable, Iterable
 from artifacts.runs import RunRecord, load_runs
 from artifacts.store import CorruptArtifactError, Store
 from workflow.execute import Outcome, Task
-from workflow.keys import cache_key, explain_change, key_components, source_files_hashes
+from workflow.keys import cache_key, explain_change, key_components
+from workflow.sources import SourceIndex
 from workflow.stage import Stage
 
 
@@ -110,7 +111,9 @@ class Graph:
         self.out = out or (lambda s: print(s, flush=True))
         self.nodes: list[Node] = []
         self._by_name: dict[str, Node] = {}
-        self._sources: dict[str, dict[str, str]] = {}
+        self._sources = SourceIndex()
+        """Each module parsed and hashed once per graph."""
+        self._stage_files: dict[tuple, dict[str, str]] = {}
         self._stages: dict[str, Stage] = {}
         self._done_keys: set[str] = set()
         own = record.run_id if record else None
@@ -140,11 +143,10 @@ class Graph:
                 if not isinstance(n, Node) or self._by_name.get(n.name) is not n:
                     raise TypeError(f"node {name}: input {iname!r} must be a Node of this graph, got {n!r}")
             input_keys[iname] = [n.key for n in v] if isinstance(v, list) else v.key
-        files: dict[str, str] = {}
-        for src in stage.sources:  # each declared path hashed once per graph
-            if src not in self._sources:
-                self._sources[src] = source_files_hashes(stage.name, (src,))
-            files.update(self._sources[src])
+        code = (stage.module, stage.extra_sources)
+        if code not in self._stage_files:
+            self._stage_files[code] = self._sources.stage_files(stage)
+        files = self._stage_files[code]
         comps = key_components(stage, params, partition, input_keys, files)
         node = Node(label, stage, params, partition, inputs, cache_key(comps), comps, files)
         node.from_root = _matches(node, self.from_) or any(p.from_root for p in node.parents())

@@ -1,11 +1,13 @@
 """Cache keys, and the explanation of why a key differs from the one recorded last time.
 
 key = sha256 of the canonical JSON (sorted keys, no whitespace) of
-`{stage, partition, code_version, sources_hash, params, inputs, versions}` where `inputs` maps
-each input name to a key or a sorted list of keys, and `versions` holds the releases of the
-packages the stage names (`Stage.packages`), without local build tags: torch 2.13.0+cpu and
-2.13.0+cu130 are one release, so a store built on a CPU machine is reused on a GPU one where the
-stage's packages match (the key never held the device either).
+`{key_format, stage, partition, code_version, sources_hash, params, inputs, versions}` where
+`sources_hash` covers the stage's code identity (workflow/sources.py: the project modules its
+module imports, plus declared extra files), `inputs` maps each input name to a key or a sorted
+list of keys, and `versions` holds the releases of the packages the stage names
+(`Stage.packages`), without local build tags: torch 2.13.0+cpu and 2.13.0+cu130 are one release,
+so a store built on a CPU machine is reused on a GPU one where the stage's packages match (the
+key never held the device either).
 """
 
 from __future__ import annotations
@@ -14,18 +16,16 @@ import dataclasses
 import functools
 import hashlib
 import json
-import os
 from importlib import metadata
-from pathlib import Path
 from typing import Any
 
-PROJECT_ROOT = Path(__file__).resolve().parent.parent
+KEY_FORMAT = 2
+"""Version of what a key covers and how: bumped whenever the hashing changes, which changes every key
+once. 1: hand-listed `Stage.sources`; 2: the modules a stage imports, found by workflow/sources.py."""
 DEFAULT_PACKAGES = ("torch", "warp-lang", "newton", "mujoco-warp")
 """Packages whose release enters a stage's key unless the stage names its own."""
 PHYSICS_PACKAGES = ("warp-lang", "newton", "mujoco-warp")
 """What a simulation-only stage (no torch) depends on."""
-_SKIP_DIRS = {"__pycache__", ".git", ".pytest_cache"}
-_SKIP_SUFFIXES = {".pyc", ".pyo"}
 
 
 def canonical_json(obj: Any) -> str:
@@ -50,33 +50,6 @@ def package_versions(names: tuple[str, ...], release_only: bool = True) -> dict[
     return {n: installed_version(n).split("+")[0] if release_only else installed_version(n) for n in names}
 
 
-def _source_files(path: Path) -> list[Path]:
-    if path.is_file():
-        return [path]
-    files = []
-    for dirpath, dirs, names in os.walk(path):
-        dirs[:] = sorted(d for d in dirs if d not in _SKIP_DIRS and not d.startswith("."))
-        files += [Path(dirpath, n) for n in names
-                  if not n.startswith(".") and Path(n).suffix not in _SKIP_SUFFIXES]
-    return sorted(files)
-
-
-def source_files_hashes(stage_name: str, sources: tuple[str, ...],
-                        root: Path = PROJECT_ROOT) -> dict[str, str]:
-    """`{relpath: sha256}` of every file in the declared sources (dirs walked, sorted)."""
-    out = {}
-    for src in sources:
-        p = Path(src) if Path(src).is_absolute() else root / src
-        if not p.exists():
-            raise FileNotFoundError(
-                f"stage {stage_name!r} declares source {src!r}, which does not exist under {root}; "
-                f"fix the stage's `sources` list")
-        for f in _source_files(p):
-            rel = f.relative_to(root).as_posix() if f.is_relative_to(root) else f.as_posix()
-            out[rel] = hashlib.sha256(f.read_bytes()).hexdigest()
-    return out
-
-
 def params_dict(params: Any) -> dict:
     return dataclasses.asdict(params)
 
@@ -85,6 +58,7 @@ def key_components(stage, params: Any, partition: str | None, inputs: dict[str, 
                    source_hashes: dict[str, str]) -> dict:
     """The dict hashed into the key. `inputs` values are keys or lists of keys."""
     return {
+        "key_format": KEY_FORMAT,
         "stage": stage.name,
         "partition": partition,
         "code_version": str(stage.code_version),
@@ -123,7 +97,11 @@ def _short(v: Any) -> str:
 
 def explain_change(old: dict, new: dict, old_files: dict | None = None,
                    new_files: dict | None = None) -> list[str]:
-    """Human reasons why `new` key components differ from `old` ([] if they are equal)."""
+    """Human reasons why `new` key components differ from `old` ([] if they are equal). A change of
+    key format changes every key: that alone is the reason, not the list of every file."""
+    old_format, new_format = old.get("key_format", 1), new.get("key_format", 1)
+    if old_format != new_format:
+        return [f"key format changed ({old_format} -> {new_format}): every key is new once"]
     reasons = []
     if old.get("stage") != new.get("stage"):
         reasons.append(f"stage {old.get('stage')} -> {new.get('stage')}")

@@ -25,9 +25,10 @@ class Stage:
     run: Callable[..., dict]
     """`run(ctx, inputs, params) -> dict` (a JSON summary); reads only inputs and params."""
     code_version: str = "1"
-    """Bump on a behaviour change the sources hash misses (a library, data outside sources)."""
-    sources: tuple[str, ...] | list[str] = ()
-    """Files or dirs (relative to the project root) whose contents are hashed into the key."""
+    """Bump on a behaviour change the hashed code misses (a library's behaviour the release misses)."""
+    extra_sources: tuple[str, ...] | list[str] = ()
+    """Files or dirs (relative to the project root) hashed into the key besides the modules the stage
+    imports (found by workflow/sources.py): data files it reads, a module it loads by name."""
     gpu: bool = False
     """Executors give it a GPU where there is one."""
     packages: tuple[str, ...] | list[str] = DEFAULT_PACKAGES
@@ -39,7 +40,7 @@ class Stage:
     def __post_init__(self) -> None:
         if not dataclasses.is_dataclass(self.params):
             raise TypeError(f"stage {self.name!r}: params must be a dataclass type, got {self.params!r}")
-        object.__setattr__(self, "sources", tuple(self.sources))
+        object.__setattr__(self, "extra_sources", tuple(self.extra_sources))
         object.__setattr__(self, "packages", tuple(self.packages))
         object.__setattr__(self, "module", self.run.__module__)
 

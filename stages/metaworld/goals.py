@@ -30,5 +30,4 @@ def run_goals(ctx, inputs, p: GoalParams) -> dict:
     return {"benchmark": p.benchmark, "tasks": list(goals), "goals_per_task": int(next(iter(goals.values())).shape[0])}
 
 
-goals_stage = Stage("metaworld_goals", GoalParams, run_goals, code_version=VERSIONS,
-                    sources=["stages/metaworld/goals.py", "stages/metaworld/env.py"])
+goals_stage = Stage("metaworld_goals", GoalParams, run_goals, code_version=VERSIONS)

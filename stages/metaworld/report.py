@@ -84,4 +84,4 @@ def run_report(ctx, inputs, p: ReportParams) -> dict:
             for m, r in rows.items()}
 
 
-report_stage = Stage("metaworld_report", ReportParams, run_report, sources=["stages/metaworld/report.py"])
+report_stage = Stage("metaworld_report", ReportParams, run_report)

@@ -24,10 +24,6 @@ from stages.metaworld.env import NUM_TASKS, MetaWorldConfig, MetaWorldVecEnv, ta
 from stages.metaworld.goals import VERSIONS
 from workflow.stage import Stage
 
-SOURCES = ["stages/metaworld/train.py", "stages/metaworld/goals.py", "stages/metaworld/env.py", "stages/algo/training.py",
-           "stages/algo"]
-
-
 @dataclass
 class EnvParams:
     envs_per_task: int = 4
@@ -176,8 +172,8 @@ def run_specialist(ctx, inputs, p: TrainParams) -> dict:
     return _run_ppo(ctx, inputs, p, [int(ctx.partition)])
 
 
-generalist_stage = Stage("metaworld_ppo", TrainParams, run_generalist, code_version=VERSIONS, sources=SOURCES)
-specialist_stage = Stage("metaworld_specialist", TrainParams, run_specialist, code_version=VERSIONS, sources=SOURCES)
+generalist_stage = Stage("metaworld_ppo", TrainParams, run_generalist, code_version=VERSIONS)
+specialist_stage = Stage("metaworld_specialist", TrainParams, run_specialist, code_version=VERSIONS)
 
 
 # --- distillation ------------------------------------------------------------------------------
@@ -200,4 +196,4 @@ def run_distill(ctx, inputs, p: DistillParams) -> dict:
         return {**_finish(ctx, student, env, p.env, dagger, last, t0, (team, team_wall)), "cycle": p.cycle}
 
 
-distill_stage = Stage("metaworld_distill", DistillParams, run_distill, code_version=VERSIONS, sources=SOURCES)
+distill_stage = Stage("metaworld_distill", DistillParams, run_distill, code_version=VERSIONS)

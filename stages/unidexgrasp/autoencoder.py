@@ -84,6 +84,4 @@ def load_autoencoder(artifact, device: str) -> PointCloudAE:
     return model.to(device).eval()
 
 
-autoencoder_stage = Stage(name="autoencoder", params=AutoencoderParams, run=run, code_version="1",
-                          sources=["stages/unidexgrasp/autoencoder.py", "stages/unidexgrasp/tasks.py", "stages/algo/pointcloud_ae.py",
-                                   "stages/algo/config.py"], gpu=True)
+autoencoder_stage = Stage(name="autoencoder", params=AutoencoderParams, run=run, code_version="1", gpu=True)

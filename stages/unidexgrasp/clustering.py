@@ -81,5 +81,4 @@ def run(ctx, inputs, params: ClusteringParams) -> dict:
             "online_agreement": float((online == labels).mean())}
 
 
-clustering_stage = Stage(name="clustering", params=ClusteringParams, run=run, code_version="1",
-                         sources=["stages/unidexgrasp/clustering.py", "stages/unidexgrasp/tasks.py", "stages/algo/kmeans.py"], gpu=True)
+clustering_stage = Stage(name="clustering", params=ClusteringParams, run=run, code_version="1", gpu=True)

@@ -50,6 +50,4 @@ def run(ctx, inputs, params: CurriculumParams) -> dict:
     return {"levels": len(cur.levels), "sizes": cur.sizes(), "kind": params.kind}
 
 
-curriculum_stage = Stage(name="curriculum", params=CurriculumParams, run=run, code_version="1",
-                         sources=["stages/unidexgrasp/curriculum.py", "stages/unidexgrasp/tasks.py", "stages/algo/curriculum.py",
-                                  "stages/algo/kmeans.py"])
+curriculum_stage = Stage(name="curriculum", params=CurriculumParams, run=run, code_version="1")

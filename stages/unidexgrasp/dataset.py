@@ -187,7 +187,6 @@ dataset_stage = Stage(
     name="dataset",
     params=DatasetParams,
     code_version="1",
-    sources=["stages/unidexgrasp/dataset.py", "stages/objects/"],
     run=run_dataset,
     packages=("trimesh", "manifold3d", "coacd"),
 )

@@ -20,7 +20,7 @@ from stages.algo.dagger import DAgger, DAggerConfig
 from stages.algo.training import team_env_steps, train_resumable
 from stages.algo.vecenv import obs_dims
 from stages.algo.vision_backbone import BackboneConfig
-from stages.unidexgrasp.envs import SIM_SOURCES, EnvParams, make_env
+from stages.unidexgrasp.envs import EnvParams, make_env
 from stages.unidexgrasp.grasp_ppo import PolicyParams
 from stages.unidexgrasp.tasks import features_of, task_table
 from workflow.stage import Stage
@@ -97,6 +97,4 @@ def run(ctx, inputs, params: DistillParams) -> dict:
             "value_loss": float(last.get("loss/value", float("nan")))}
 
 
-distill_stage = Stage(name="distill", params=DistillParams, run=run, code_version="1",
-                      sources=["stages/unidexgrasp/distill.py", "stages/algo/training.py", "stages/unidexgrasp/envs.py", "stages/unidexgrasp/tasks.py",
-                               "stages/unidexgrasp/grasp_ppo.py", "stages/algo", *SIM_SOURCES], gpu=True)
+distill_stage = Stage(name="distill", params=DistillParams, run=run, code_version="1", gpu=True)

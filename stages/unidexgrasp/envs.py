@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import numpy as np
 
@@ -11,13 +10,6 @@ from artifacts.store import Artifact
 from sim.env import EnvConfig, GraspEnv
 from sim.objects import ObjectSet, TaskTable
 from stages.unidexgrasp.tasks import object_set
-
-_ROOT = Path(__file__).resolve().parent.parent
-SIM_SOURCES = tuple(sorted(str(p.relative_to(_ROOT)) for p in (_ROOT / "sim").glob("*.py")
-                           if p.name not in ("bench.py", "metaworld_env.py")))
-"""The grasping environment's source files (what its stages' cache keys hash): sim/ without the
-benchmark script and the Meta-World adapter."""
-
 
 @dataclass
 class EnvParams:

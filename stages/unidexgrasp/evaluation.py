@@ -24,7 +24,7 @@ from sim.objects import TaskTable
 from stages.algo.actor_critic import load_policy
 from stages.algo.kmeans import assign
 from stages.algo.training import team_env_steps
-from stages.unidexgrasp.envs import SIM_SOURCES, EnvParams, make_env
+from stages.unidexgrasp.envs import EnvParams, make_env
 from stages.unidexgrasp.tasks import features_of, sample_arrays, task_table
 from workflow.stage import Stage
 
@@ -167,6 +167,4 @@ def run(ctx, inputs, params: EvalParams) -> dict:
     return result
 
 
-evaluation_stage = Stage(name="evaluation", params=EvalParams, run=run, code_version="1",
-                         sources=["stages/unidexgrasp/evaluation.py", "stages/unidexgrasp/envs.py", "stages/unidexgrasp/tasks.py", *SIM_SOURCES,
-                                  "stages/algo"], gpu=True)
+evaluation_stage = Stage(name="evaluation", params=EvalParams, run=run, code_version="1", gpu=True)

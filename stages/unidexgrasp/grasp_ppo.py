@@ -17,13 +17,9 @@ from stages.algo.actor_critic import ActorCritic, ActorCriticConfig, load_policy
 from stages.algo.ppo import PPO, PPOConfig
 from stages.algo.training import train_resumable
 from stages.algo.vecenv import obs_dims
-from stages.unidexgrasp.envs import SIM_SOURCES, EnvParams, make_env
+from stages.unidexgrasp.envs import EnvParams, make_env
 from stages.unidexgrasp.tasks import features_of, task_table
 from workflow.stage import Stage
-
-SOURCES = ["stages/unidexgrasp/grasp_ppo.py", "stages/algo/training.py", "stages/unidexgrasp/envs.py", "stages/unidexgrasp/tasks.py", "stages/algo",
-           *SIM_SOURCES]
-
 
 @dataclass
 class PolicyParams:
@@ -117,7 +113,5 @@ def run_specialist(ctx, inputs, params: GraspPPOParams) -> dict:
     return _train(ctx, inputs, params, indices, {"cluster": cluster})
 
 
-level_stage = Stage(name="state_ppo", params=LevelParams, run=run_level, code_version="1",
-                    sources=SOURCES, gpu=True)
-specialist_stage = Stage(name="specialist", params=GraspPPOParams, run=run_specialist, code_version="1",
-                         sources=SOURCES, gpu=True)
+level_stage = Stage(name="state_ppo", params=LevelParams, run=run_level, code_version="1", gpu=True)
+specialist_stage = Stage(name="specialist", params=GraspPPOParams, run=run_specialist, code_version="1", gpu=True)

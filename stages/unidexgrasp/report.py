@@ -114,5 +114,4 @@ def run(ctx, inputs, params: ReportParams) -> dict:
             "final": final["name"]}
 
 
-report_stage = Stage(name="report", params=ReportParams, run=run, code_version="1",
-                     sources=["stages/unidexgrasp/report.py"])
+report_stage = Stage(name="report", params=ReportParams, run=run, code_version="1")

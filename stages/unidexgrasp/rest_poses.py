@@ -230,7 +230,6 @@ rest_poses_stage = Stage(
     name="rest_poses",
     params=RestPoseParams,
     code_version="1",
-    sources=["stages/unidexgrasp/rest_poses.py", "stages/objects/drop.py", "stages/objects/artifact.py", "sim/constants.py", "sim/solver.py"],
     run=run_rest_poses,
     gpu=True,
     packages=PHYSICS_PACKAGES,

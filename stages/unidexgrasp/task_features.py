@@ -65,6 +65,4 @@ def run(ctx, inputs, params: FeatureParams) -> dict:
             "feature_std": float(feats.std(0).mean())}
 
 
-task_features_stage = Stage(name="task_features", params=FeatureParams, run=run, code_version="1",
-                            sources=["stages/unidexgrasp/task_features.py", "stages/unidexgrasp/autoencoder.py", "stages/unidexgrasp/tasks.py",
-                                     "stages/algo"], gpu=True)
+task_features_stage = Stage(name="task_features", params=FeatureParams, run=run, code_version="1", gpu=True)

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from sim.objects import TaskTable
-from stages.unidexgrasp.envs import SIM_SOURCES, EnvParams, make_env
+from stages.unidexgrasp.envs import EnvParams, make_env
 from workflow.stage import Stage
 
 SPLITS = ("train", "test_seen", "test_unseen")
@@ -91,5 +91,4 @@ def run(ctx, inputs, params: TaskSampleParams) -> dict:
             "categories": len(counts), "mean_object_points": float(n_obj.mean())}
 
 
-task_samples_stage = Stage(name="task_samples", params=TaskSampleParams, run=run, code_version="1",
-                           sources=["stages/unidexgrasp/task_samples.py", "stages/unidexgrasp/envs.py", *SIM_SOURCES], gpu=True)
+task_samples_stage = Stage(name="task_samples", params=TaskSampleParams, run=run, code_version="1", gpu=True)

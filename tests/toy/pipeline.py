@@ -13,9 +13,6 @@ from dataclasses import dataclass, field
 
 from workflow.stage import Stage
 
-SOURCES = ["tests/toy/pipeline.py"]
-
-
 def _trace(ctx, what: str = "run") -> None:
     path = os.environ.get("TOY_EXEC_LOG")
     name = ctx.label if ctx.partition is None else f"{ctx.label}[{ctx.partition}]"
@@ -42,7 +39,7 @@ def run_source(ctx, inputs, p: SourceParams) -> dict:
     return {"total": sum(numbers)}
 
 
-source_stage = Stage("toy_source", SourceParams, run_source, sources=SOURCES)
+source_stage = Stage("toy_source", SourceParams, run_source)
 
 
 @dataclass
@@ -59,7 +56,7 @@ def run_power(ctx, inputs, p: PowerParams) -> dict:
     return {"total": sum(values), "partition": k}
 
 
-power_stage = Stage("toy_power", PowerParams, run_power, sources=SOURCES)
+power_stage = Stage("toy_power", PowerParams, run_power)
 
 
 @dataclass
@@ -82,7 +79,7 @@ def run_merge(ctx, inputs, p: MergeParams) -> dict:
     return {"value": p.scale * sum(totals), "parts": len(totals)}
 
 
-merge_stage = Stage("toy_merge", MergeParams, run_merge, sources=SOURCES)
+merge_stage = Stage("toy_merge", MergeParams, run_merge)
 
 
 @dataclass
@@ -115,7 +112,7 @@ def run_train(ctx, inputs, p: TrainParams) -> dict:
     return {"w": float(w), "resumed_from": start}
 
 
-train_stage = Stage("toy_train", TrainParams, run_train, sources=SOURCES)
+train_stage = Stage("toy_train", TrainParams, run_train)
 
 
 @dataclass
@@ -135,7 +132,7 @@ def run_refine(ctx, inputs, p: RefineParams) -> dict:
     return {"value": value, "saturated": abs(p.target - value) < p.tolerance}
 
 
-refine_stage = Stage("toy_refine", RefineParams, run_refine, sources=SOURCES)
+refine_stage = Stage("toy_refine", RefineParams, run_refine)
 
 
 @dataclass

@@ -1,0 +1,213 @@
+"""What a cache key hashes: the project modules a stage imports, found with ast, and nothing else."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+from toy.harness import ROOT, TESTS_DIR, last_run
+
+from workflow import sources
+from workflow.cli import main
+from workflow.registry import REGISTRY_ENV
+from workflow.sources import SourceIndex
+
+
+def _tree(root: Path, files: dict[str, str]) -> None:
+    for rel, text in files.items():
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_text(textwrap.dedent(text))
+
+
+@pytest.fixture
+def importable(tmp_path, monkeypatch):
+    """A folder on sys.path whose packages are project modules; forgets them afterwards."""
+    root = tmp_path / "proj"
+    root.mkdir()
+    monkeypatch.syspath_prepend(str(root))
+    monkeypatch.setattr(sources, "PROJECT_ROOT", root)
+    before = set(sys.modules)
+    yield root
+    for name in set(sys.modules) - before:
+        del sys.modules[name]
+
+
+def test_walk_follows_relative_function_level_and_submodule_imports_only(importable):
+    _tree(importable, {
+        "pkg/__init__.py": "",
+        "pkg/sub/__init__.py": "from .helper import VALUE\n",
+        "pkg/sub/helper.py": "VALUE = 1\n",
+        "pkg/stage.py": """
+            from typing import TYPE_CHECKING
+            import json
+            from . import mod_as_name
+            from .sub import VALUE
+            from pkg.attrs import CONSTANT
+            if TYPE_CHECKING:
+                from pkg import typing_only
+            else:
+                from pkg import runtime_else
+            def run():
+                from ..outside import nothing  # beyond the top-level package: skipped
+                import pkg.lazy
+            """,
+        "pkg/mod_as_name.py": "",
+        "pkg/attrs.py": "CONSTANT = 2\n",
+        "pkg/typing_only.py": "",
+        "pkg/runtime_else.py": "",
+        "pkg/lazy.py": "from pkg.deeper import x\n",
+        "pkg/deeper.py": "x = 0\n",
+        "pkg/unrelated.py": "",
+    })
+    got = set(SourceIndex().closure("pkg.stage"))
+    assert got == {"pkg", "pkg.stage", "pkg.mod_as_name", "pkg.sub", "pkg.sub.helper", "pkg.attrs",
+                   "pkg.runtime_else", "pkg.lazy", "pkg.deeper"}
+    # `from pkg.attrs import CONSTANT` is an attribute: pkg.attrs counts, no pkg.attrs.CONSTANT module
+    assert "pkg.typing_only" not in got and "pkg.unrelated" not in got
+
+
+def test_the_engine_and_third_party_modules_are_not_hashed(importable):
+    _tree(importable, {"mystage.py": "import json\nimport numpy\nimport workflow.graph\nfrom workflow.stage import Stage\n"})
+    assert set(SourceIndex().closure("mystage")) == {"mystage"}
+
+
+@pytest.fixture
+def chain(tmp_path, monkeypatch, importable):
+    """A copy of tests/toy/chain as the project package `chaintoy`, its pipeline registered."""
+    shutil.copytree(TESTS_DIR / "toy" / "chain", importable / "chaintoy", ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setenv(REGISTRY_ENV, os.environ.get(REGISTRY_ENV, "") + ",chaintoy.registry")
+    cfg = tmp_path / "chain.toml"
+    cfg.write_text('pipeline = "chaintoy.pipeline:build"\n')
+    store = tmp_path / "store"
+    return importable / "chaintoy", [str(cfg), "--store", str(store)], store
+
+
+def _forget(package: str) -> None:
+    """Drop an edited package's modules, as a new `workflow` process would start without them."""
+    for name in [n for n in sys.modules if n == package or n.startswith(package + ".")]:
+        del sys.modules[name]
+
+
+def _status(args, capsys) -> dict[str, str]:
+    capsys.readouterr()
+    assert main(["status", *args]) == 0
+    return {line.split()[1]: line for line in capsys.readouterr().out.splitlines() if line.startswith("  ")}
+
+
+def test_editing_a_module_two_imports_away_misses_the_stage_and_descendants(chain, capsys):
+    pkg, args, store = chain
+    assert main(["run", *args]) == 0
+    first = {n: r["key"] for n, r in last_run(store)["nodes"].items()}
+    assert store.joinpath("objects", first["total"][:2], first["total"], "summary.json").exists()
+
+    (pkg / "unrelated.py").write_text('NOTE = "edited"\n')
+    status = _status(args, capsys)
+    assert all(status[n].split()[0] == "hit" for n in ("source", "scale", "total"))
+    assert main(["run", *args]) == 0
+    assert {n: r["key"] for n, r in last_run(store)["nodes"].items()} == first  # no key changed
+
+    (pkg / "deep.py").write_text('"""Two imports away from the scale stage."""\n\nFACTOR = 4\n')
+    status = _status(args, capsys)
+    assert status["source"].split()[0] == "hit"
+    assert status["scale"].split()[0] == "pending" and "sources changed: chaintoy/deep.py" in status["scale"]
+    assert status["total"].split()[0] == "pending" and "input scaled changed" in status["total"]
+    _forget("chaintoy")
+    assert main(["run", *args]) == 0
+    nodes = last_run(store)["nodes"]
+    assert {n: r["state"] for n, r in nodes.items()} == {"source": "hit", "scale": "computed", "total": "computed"}
+    total = json.loads(store.joinpath("objects", nodes["total"]["key"][:2], nodes["total"]["key"],
+                                      "summary.json").read_text())
+    assert total["total"] == 4 * (1 + 2 + 3)  # the edited code ran: a stale hit would say 18
+
+
+def test_a_key_format_change_is_named_as_such_not_as_every_file(chain, capsys, monkeypatch):
+    from workflow import keys
+
+    _pkg, args, _store = chain
+    assert main(["run", *args]) == 0
+    monkeypatch.setattr(keys, "KEY_FORMAT", keys.KEY_FORMAT + 1)
+    status = _status(args, capsys)
+    assert f"key format changed ({keys.KEY_FORMAT - 1} -> {keys.KEY_FORMAT})" in status["source"]
+    assert "sources changed" not in "".join(status.values())
+
+
+def test_real_stages_hash_what_they_reach_and_not_the_other_experiment():
+    """The walk reads files and imports nothing, so this needs no torch or Newton."""
+    idx = SourceIndex()
+    files = {m: {p.relative_to(ROOT).as_posix() for p in idx.closure(m).values()}
+             for m in ("stages.unidexgrasp.evaluation", "stages.unidexgrasp.task_samples", "stages.metaworld.train")}
+    assert "stages/algo/training.py" in files["stages.unidexgrasp.evaluation"]  # reached through an import
+    assert {"stages/unidexgrasp/tasks.py", "sim/env.py", "sim/scene.py"} <= files["stages.unidexgrasp.task_samples"]
+    assert not any(f.startswith("stages/metaworld/") for f in files["stages.unidexgrasp.evaluation"])
+    assert not any(f.startswith("sim/") for f in files["stages.metaworld.train"])
+    assert not any(f.startswith("workflow/") for fs in files.values() for f in fs)
+
+
+_PROBE = r"""
+import builtins, importlib, importlib.util, json, os, pkgutil, sys
+
+edges = {}
+ours = {n.removesuffix(".py") for n in os.listdir(".")}  # the project's top-level names (cwd: its root)
+_import = builtins.__import__
+
+
+def _parents(name):
+    parts = name.split(".")
+    return [".".join(parts[:i]) for i in range(1, len(parts) + 1)]
+
+
+def hook(name, globals=None, locals=None, fromlist=(), level=0):
+    module = _import(name, globals, locals, fromlist, level)
+    caller = (globals or {}).get("__name__") or ""
+    if caller.partition(".")[0] in ours:
+        target = importlib.util.resolve_name("." * level + name, globals.get("__package__")) if level else name
+        got = set(_parents(target)) if target else set()
+        got |= {f"{target}.{n}" for n in fromlist or () if f"{target}.{n}" in sys.modules}
+        edges.setdefault(caller, set()).update(got)
+    return module
+
+
+builtins.__import__ = hook
+import stages
+for info in pkgutil.walk_packages(stages.__path__, "stages."):
+    importlib.import_module(info.name)
+from workflow.stage import Stage
+stage_modules = sorted({v.module for m in list(sys.modules.values()) for v in vars(m).values() if isinstance(v, Stage)})
+files = {n: getattr(m, "__file__", None) for n, m in sys.modules.items()}
+print(json.dumps({"edges": {k: sorted(v) for k, v in edges.items()}, "stages": stage_modules, "files": files}))
+"""
+
+
+def test_hashed_modules_cover_every_project_module_a_stage_really_imports():
+    """Every stage module of stages/ is imported in a fresh interpreter that records each import it
+    runs; the project modules a stage's import graph reaches (not through the engine) must all be
+    in the ast walk's set."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    r = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=300, env=env, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    probe = json.loads(r.stdout.splitlines()[-1])
+    edges, files = probe["edges"], probe["files"]
+
+    def project(name: str) -> bool:
+        f = files.get(name)
+        return (name.partition(".")[0] != sources.ENGINE and f is not None
+                and Path(f).resolve().is_relative_to(ROOT) and "site-packages" not in f)
+
+    assert len(probe["stages"]) >= 10, probe["stages"]
+    idx = SourceIndex()
+    for module in probe["stages"]:
+        reached, todo = set(), [module]
+        while todo:
+            name = todo.pop()
+            if name in reached or not project(name):
+                continue
+            reached.add(name)
+            todo += edges.get(name, [])
+        hashed = set(idx.closure(module))
+        assert reached <= hashed, f"{module}: imported but not hashed: {sorted(reached - hashed)}"

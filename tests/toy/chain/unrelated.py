@@ -1,0 +1,3 @@
+"""Imported by no stage: editing it changes no key."""
+
+NOTE = "unused"

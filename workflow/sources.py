@@ -1,0 +1,195 @@
+"""A stage's code identity: the project modules its module imports, found with `ast`, hashed by content.
+
+From the module that declares the stage (`Stage.module`), every `import` and `from ... import` is
+followed transitively, without importing anything:
+- inside functions too (they run when the function does), but not under `if TYPE_CHECKING:`
+  (that never runs);
+- relative imports resolve against the importing module's package;
+- `from pkg import name` counts `pkg.name` when it is a module and only `pkg` when it is an attribute;
+- importing `a.b.c` runs `a/__init__.py` and `a/b/__init__.py`, so those count too.
+Only project modules count: those whose file lies under the project root (outside any
+site-packages); a third-party package enters the key through its release (`Stage.packages`).
+The engine's own package (`workflow`) is neither hashed nor followed: it runs stages but computes
+none of their results, and a change to how keys are made bumps `keys.KEY_FORMAT` instead.
+A module loaded by name at run time (`importlib.import_module("...")`) is not seen: name its file
+in `Stage.extra_sources`, as for data files.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import importlib.util
+import os
+import sys
+from pathlib import Path
+
+PROJECT_ROOT = Path(__file__).resolve().parent.parent
+"""Files under this folder are the project's; their paths in the key are relative to it."""
+ENGINE = __name__.partition(".")[0]
+"""The engine package, left out of every stage's code identity."""
+_SKIP_DIRS = {"__pycache__", ".git", ".pytest_cache"}
+_SKIP_SUFFIXES = {".pyc", ".pyo"}
+_THIRD_PARTY = {"site-packages", "dist-packages"}
+
+
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+class _ImportCollector(ast.NodeVisitor):
+    """`(module, names)` of every import statement that can run: `names` are a from-import's names."""
+
+    def __init__(self) -> None:
+        self.found: list[tuple[str, int, tuple[str, ...]]] = []
+
+    def visit_If(self, node: ast.If) -> None:
+        if _is_type_checking(node.test):
+            for stmt in node.orelse:
+                self.visit(stmt)
+        else:
+            self.generic_visit(node)
+
+    def visit_Import(self, node: ast.Import) -> None:
+        self.found += [(a.name, 0, ()) for a in node.names]
+
+    def visit_ImportFrom(self, node: ast.ImportFrom) -> None:
+        self.found.append((node.module or "", node.level, tuple(a.name for a in node.names if a.name != "*")))
+
+
+def _parents(name: str) -> list[str]:
+    """`a`, `a.b`, `a.b.c` for `a.b.c`: what importing it runs."""
+    parts = name.split(".")
+    return [".".join(parts[:i]) for i in range(1, len(parts) + 1)]
+
+
+class SourceIndex:
+    """Resolves, parses and hashes each module once. A graph makes one, so the files are read as they
+    are when it declares its nodes."""
+
+    def __init__(self, root: Path | None = None):
+        self.root = (root or PROJECT_ROOT).resolve()
+        self._where: dict[str, tuple[Path | None, list[Path]] | None] = {}
+        self._imports: dict[str, list[str]] = {}
+        self._sha: dict[Path, str] = {}
+
+    # ---- resolving names to files
+    def _locate(self, name: str) -> tuple[Path | None, list[Path]] | None:
+        """(file or None for a namespace package, submodule search dirs) of a project module, else None."""
+        if name not in self._where:
+            self._where[name] = self._find(name)
+        return self._where[name]
+
+    def _find(self, name: str) -> tuple[Path | None, list[Path]] | None:
+        parent, _, last = name.rpartition(".")
+        if not parent:
+            if name == ENGINE:
+                return None
+            mod = sys.modules.get(name)
+            try:
+                spec = mod.__spec__ if mod is not None and mod.__spec__ else importlib.util.find_spec(name)
+            except (ImportError, ValueError):
+                return None
+            if spec is None:
+                return None
+            origin = Path(spec.origin) if spec.origin and spec.has_location else None
+            where = (origin, [Path(p) for p in spec.submodule_search_locations or ()])
+        else:
+            up = self._locate(parent)
+            if up is None:
+                return None
+            where = None
+            for d in up[1]:
+                if (d / last / "__init__.py").is_file():
+                    where = (d / last / "__init__.py", [d / last])
+                elif (d / last).with_suffix(".py").is_file():
+                    where = ((d / last).with_suffix(".py"), [])
+                elif (d / last).is_dir():
+                    where = (None, [d / last])
+                if where:
+                    break
+            if where is None:
+                return None
+        return where if self._is_project(where) else None
+
+    def _is_project(self, where: tuple[Path | None, list[Path]]) -> bool:
+        paths = [where[0]] if where[0] is not None else where[1]
+        return bool(paths) and all(p.resolve().is_relative_to(self.root)
+                                   and not _THIRD_PARTY & set(p.resolve().relative_to(self.root).parts)
+                                   for p in paths)
+
+    # ---- following imports
+    def imports(self, name: str) -> list[str]:
+        """The project modules `name` imports directly (with the packages that importing them runs)."""
+        if name in self._imports:
+            return self._imports[name]
+        where = self._locate(name)
+        out: dict[str, None] = {}
+        if where is not None and where[0] is not None:
+            file = where[0]
+            package = name if file.name == "__init__.py" else name.rpartition(".")[0]
+            collector = _ImportCollector()
+            collector.visit(ast.parse(file.read_bytes(), filename=str(file)))
+            for module, level, names in collector.found:
+                if level:
+                    parts = package.split(".") if package else []
+                    if level - 1 >= len(parts):
+                        continue  # beyond the top-level package: Python refuses it too
+                    module = ".".join(parts[:len(parts) - level + 1] + ([module] if module else []))
+                candidates = _parents(module) + [f"{module}.{n}" for n in names]
+                out.update((c, None) for c in candidates if c != name and self._locate(c) is not None)
+        self._imports[name] = list(out)
+        return self._imports[name]
+
+    def closure(self, module: str) -> dict[str, Path]:
+        """{module: file} of `module` and every project module it imports, transitively."""
+        if self._locate(module) is None:
+            raise LookupError(f"module {module} is not a project module under {self.root} (or does not exist); "
+                              f"declare stages in a module of the project")
+        seen: dict[str, Path] = {}
+        todo = _parents(module)
+        done: set[str] = set()
+        while todo:
+            name = todo.pop()
+            if name in done:
+                continue
+            done.add(name)
+            where = self._locate(name)
+            if where is None:
+                continue
+            if where[0] is not None:
+                seen[name] = where[0]
+            todo.extend(self.imports(name))
+        return dict(sorted(seen.items()))
+
+    # ---- hashing
+    def _rel(self, path: Path) -> str:
+        return path.resolve().relative_to(self.root).as_posix()
+
+    def sha256(self, path: Path) -> str:
+        if path not in self._sha:
+            self._sha[path] = hashlib.sha256(path.read_bytes()).hexdigest()
+        return self._sha[path]
+
+    def stage_files(self, stage) -> dict[str, str]:
+        """`{relpath: sha256}` of the stage's code identity plus its declared `extra_sources`."""
+        files = {self._rel(p): self.sha256(p) for p in self.closure(stage.module).values()}
+        for src in stage.extra_sources:
+            p = Path(src) if Path(src).is_absolute() else self.root / src
+            if not p.exists():
+                raise FileNotFoundError(f"stage {stage.name!r} declares extra source {src!r}, which does not "
+                                        f"exist under {self.root}; fix the stage's `extra_sources`")
+            for f in _walk(p):
+                files[self._rel(f) if f.resolve().is_relative_to(self.root) else f.as_posix()] = self.sha256(f)
+        return dict(sorted(files.items()))
+
+
+def _walk(path: Path) -> list[Path]:
+    if path.is_file():
+        return [path]
+    files = []
+    for dirpath, dirs, names in os.walk(path):
+        dirs[:] = sorted(d for d in dirs if d not in _SKIP_DIRS and not d.startswith("."))
+        files += [Path(dirpath, n) for n in names if not n.startswith(".") and Path(n).suffix not in _SKIP_SUFFIXES]
+    return sorted(files)
