@@ -8,7 +8,8 @@ import torch
 from algo_reach_env import PointMassReach, one_thread  # noqa: F401 (autouse fixture)
 
 from stages.algo.actor_critic import ActorCritic, ActorCriticConfig
-from stages.algo.ppo import PPO, PPOConfig, gae
+from stages.algo.ppo import PPO, PPOConfig
+from stages.algo.rollout import gae
 from stages.algo.rollout import EpisodeStats
 from stages.algo.vecenv import obs_dims
 

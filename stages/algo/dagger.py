@@ -22,8 +22,8 @@ import torch
 from torch import Tensor
 
 from .actor_critic import ActorCritic
-from .learner import OnPolicyLearner
-from .rollout import Rollout, collect, gae
+from .learner import OnPolicyConfig, OnPolicyLearner
+from .rollout import Rollout
 from .vecenv import Obs, VecEnv
 
 MODES = ("dagger_value", "dagger", "bc_value")
@@ -36,31 +36,16 @@ class Teacher(Protocol):
 
 
 @dataclass
-class DAggerConfig:
+class DAggerConfig(OnPolicyConfig):
+    """OnPolicyConfig (its gamma and lam set the value targets, as PPO's, so the critic carries over)
+    plus the distillation's own."""
+
     mode: str = "dagger_value"
     """One of "dagger_value" (paper), "dagger" (no critic), "bc_value" (teachers act)."""
-    num_steps: int = 8
-    """Rollout length per world per iteration (the GAE horizon of the value targets)."""
-    num_epochs: int = 5
-    """Passes over each rollout."""
-    num_minibatches: int = 4
-    """Minibatches per pass."""
     lr: float = 1e-3
     """Adam learning rate (the value the reference actually ran: its configured lr was ignored)."""
-    gamma: float = 0.96
-    """Discount of the value targets (as PPO's, so the critic carries over)."""
-    lam: float = 0.95
-    """GAE lambda of the value targets."""
-    value_coef: float = 1.0
-    """Weight of the value loss."""
-    max_grad_norm: float = 1.0
-    """Gradient-norm clip (the reference had none)."""
     action_noise: float = 0.0
     """Std of Gaussian noise added to the student's mean action in rollouts (0: the mean, as the reference)."""
-    update_normalizer: bool = True
-    """Fold each rollout into the student's running obs statistics after its update (if it normalises)."""
-    tf32: bool = True
-    """Updates on CUDA use TF32 matmuls (fp32 accumulate; several times faster on the paper's networks)."""
     task_obs: str = "task_id"
     """Observation group holding each world's task index (W,) int."""
 
@@ -72,6 +57,8 @@ class DAggerConfig:
 class DAgger(OnPolicyLearner):
     """Distil `teachers` into `student`; world w is labelled by teachers[teacher_of_task[task_id[w]]]."""
 
+    cfg: DAggerConfig
+
     def __init__(self, student: ActorCritic, teachers: list[Teacher], teacher_of_task: Tensor,
                  cfg: DAggerConfig = DAggerConfig(), device: str | torch.device = "cpu"):
         if len(teachers) == 0:
@@ -80,8 +67,7 @@ class DAgger(OnPolicyLearner):
         if teacher_of_task.min() < 0 or teacher_of_task.max() >= len(teachers):
             raise ValueError(f"teacher_of_task must index the {len(teachers)} teachers; got values in "
                              f"[{int(teacher_of_task.min())}, {int(teacher_of_task.max())}]")
-        self.cfg = cfg
-        super().__init__(student, cfg.lr, device)
+        super().__init__(student, cfg, device)
         self.teachers = teachers
         for t in teachers:
             if isinstance(t, torch.nn.Module):
@@ -116,39 +102,26 @@ class DAgger(OnPolicyLearner):
 
     def rollout(self, env: VecEnv) -> tuple[Rollout, Tensor]:
         """Collect num_steps, labelling every step; returns the buffer and the value targets (T, W)."""
-        buf, self.obs, last_value = collect(env, self.ac, self.obs, self.cfg.num_steps, self.cfg.gamma,
-                                            self.stats, self._act_fn(), self.teacher_actions)
-        returns = gae(buf.rewards, buf.values, buf.dones, last_value, self.cfg.gamma, self.cfg.lam) + buf.values
-        return buf, returns
+        buf, adv = self._collect(env, self._act_fn(), self.teacher_actions)
+        return buf, adv + buf.values
 
     def update(self, buf: Rollout, returns: Tensor) -> dict:
         """num_epochs x num_minibatches steps on the action (+ value) loss; returns mean losses."""
         c, ac = self.cfg, self.ac
         obs, labels, returns = buf.flat_obs(), buf.labels.flatten(0, 1), returns.flatten(0, 1)
         learn_value = c.mode != "dagger"
-        n = labels.shape[0]
-        mb = n // c.num_minibatches
-        ac.train()
-        logs: dict[str, list[Tensor]] = {"action": [], "value": []}
-        for _ in range(c.num_epochs):
-            perm = torch.randperm(n, device=self.device)
-            for i in range(c.num_minibatches):
-                idx = perm[i * mb:(i + 1) * mb]
-                mb_obs = {k: v[idx] for k, v in obs.items()}
-                if learn_value:
-                    mean, value = ac(mb_obs)
-                    value_loss = (value - returns[idx]).square().mean()
-                else:
-                    mean = ac.act_inference(mb_obs)
-                    with torch.no_grad():
-                        value_loss = (ac.evaluate(mb_obs) - returns[idx]).square().mean()
-                action_loss = (mean - labels[idx]).square().mean()
-                loss = action_loss + c.value_coef * value_loss if learn_value else action_loss
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(ac.parameters(), c.max_grad_norm)
-                self.optimizer.step()
-                logs["action"].append(action_loss.detach())
-                logs["value"].append(value_loss.detach())
-        means = torch.stack([torch.stack(v).mean() for v in logs.values()]).cpu().tolist()
-        return {f"loss/{k}": m for k, m in zip(logs, means)}
+
+        def loss_of(idx: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
+            mb_obs = {k: v[idx] for k, v in obs.items()}
+            if learn_value:
+                mean, value = ac(mb_obs)
+                value_loss = (value - returns[idx]).square().mean()
+            else:
+                mean = ac.act_inference(mb_obs)
+                with torch.no_grad():
+                    value_loss = (ac.evaluate(mb_obs) - returns[idx]).square().mean()
+            action_loss = (mean - labels[idx]).square().mean()
+            loss = action_loss + c.value_coef * value_loss if learn_value else action_loss
+            return loss, {"loss/action": action_loss, "loss/value": value_loss}
+
+        return self._minibatch_steps(labels.shape[0], loss_of)

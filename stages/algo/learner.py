@@ -1,19 +1,50 @@
-"""The loop PPO and DAgger share: rollout, update, per-iteration stats, exact-resume state."""
+"""What PPO and DAgger share: the on-policy config, the rollout+update loop, the minibatch
+optimiser steps, per-iteration stats and exact-resume state."""
 
 from __future__ import annotations
 
 import time
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Callable, Iterator
 
 import torch
 from torch import Tensor
 
 from .actor_critic import ActorCritic
-from .rollout import EpisodeStats, Rollout
+from .rollout import ActionFn, EpisodeStats, LabelFn, Rollout, collect, gae
 from .vecenv import Obs, VecEnv
 
 Callback = Callable[[dict], None]
+MinibatchLoss = Callable[[Tensor], tuple[Tensor, dict[str, Tensor]]]
+"""`loss(idx) -> (loss, {logged name: value})` of one minibatch (idx: sample indices into the rollout)."""
+
+
+@dataclass
+class OnPolicyConfig:
+    """The settings every on-policy learner here has: rollout length, update passes, returns, optimiser."""
+
+    num_steps: int = 8
+    """Rollout length per world per iteration (paper: 8); the GAE horizon."""
+    num_epochs: int = 5
+    """Passes over each rollout."""
+    num_minibatches: int = 4
+    """Minibatches per pass (shuffled; the reference sampled sequentially)."""
+    lr: float = 3e-4
+    """Initial Adam learning rate."""
+    gamma: float = 0.96
+    """Discount."""
+    lam: float = 0.95
+    """GAE lambda."""
+    value_coef: float = 1.0
+    """Value-loss weight (reference PPO: 2.0; actor and critic are disjoint nets under Adam, so this
+    only sets the critic's share of the joint grad-norm clip; 1.0 stops it crowding out the actor)."""
+    max_grad_norm: float = 1.0
+    """Global gradient-norm clip of every optimiser step (the reference DAgger had none)."""
+    update_normalizer: bool = True
+    """Fold each rollout into the policy's running obs statistics after its update (if it normalises)."""
+    tf32: bool = True
+    """Updates on CUDA use TF32 matmuls (fp32 accumulate; several times faster on the paper's networks)."""
 
 
 @contextmanager
@@ -28,13 +59,14 @@ def tf32_matmuls(enabled: bool) -> Iterator[None]:
 
 
 class OnPolicyLearner:
-    """Subclasses set `cfg` (with num_steps) and implement rollout(env) and update(buf, targets)."""
+    """Subclasses implement rollout(env) (with `_collect`) and update(buf, targets) (with `_minibatch_steps`)."""
 
-    def __init__(self, ac: ActorCritic, lr: float, device: str | torch.device):
+    def __init__(self, ac: ActorCritic, cfg: OnPolicyConfig, device: str | torch.device):
+        self.cfg = cfg
         self.device = torch.device(device)
         self.ac = ac.to(self.device)
-        self.lr = lr
-        self.optimizer = torch.optim.Adam([p for p in ac.parameters() if p.requires_grad], lr=lr)
+        self.lr = cfg.lr
+        self.optimizer = torch.optim.Adam([p for p in ac.parameters() if p.requires_grad], lr=cfg.lr)
         self.iteration = 0
         self.env_steps = 0
         self.obs: Obs | None = None
@@ -45,6 +77,33 @@ class OnPolicyLearner:
 
     def update(self, buf: Rollout, targets: Tensor) -> dict:
         raise NotImplementedError
+
+    def _collect(self, env: VecEnv, act: ActionFn, label: LabelFn | None = None) -> tuple[Rollout, Tensor]:
+        """num_steps from every world (acting with `act`, labelled by `label`); the buffer and its
+        GAE advantages (T, W)."""
+        c = self.cfg
+        buf, self.obs, last_value = collect(env, self.ac, self.obs, c.num_steps, c.gamma, self.stats, act, label)
+        return buf, gae(buf.rewards, buf.values, buf.dones, last_value, c.gamma, c.lam)
+
+    def _minibatch_steps(self, n: int, loss_of: MinibatchLoss) -> dict[str, float]:
+        """num_epochs passes over `n` samples in num_minibatches shuffled minibatches, one clipped Adam
+        step each; the mean of every logged value over all steps."""
+        c, ac = self.cfg, self.ac
+        mb = n // c.num_minibatches
+        ac.train()
+        logs: dict[str, list[Tensor]] = {}
+        for _ in range(c.num_epochs):
+            perm = torch.randperm(n, device=self.device)
+            for i in range(c.num_minibatches):
+                loss, logged = loss_of(perm[i * mb:(i + 1) * mb])
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(ac.parameters(), c.max_grad_norm)
+                self.optimizer.step()
+                for k, v in logged.items():
+                    logs.setdefault(k, []).append(v.detach())
+        means = torch.stack([torch.stack(v).mean() for v in logs.values()]).cpu().tolist()
+        return dict(zip(logs, means))
 
     def _start(self, env: VecEnv) -> None:
         if self.obs is None:

@@ -12,27 +12,17 @@ import torch
 from torch import Tensor
 
 from .actor_critic import ActorCritic
-from .learner import OnPolicyLearner
-from .rollout import Rollout, collect, gae
+from .learner import OnPolicyConfig, OnPolicyLearner
+from .rollout import Rollout
 from .vecenv import VecEnv
 
 
 @dataclass
-class PPOConfig:
-    num_steps: int = 8
-    """Rollout length per world per iteration (paper: 8)."""
-    num_epochs: int = 5
-    """Passes over each rollout."""
-    num_minibatches: int = 4
-    """Minibatches per pass (shuffled; the reference sampled sequentially)."""
-    gamma: float = 0.96
-    """Discount."""
-    lam: float = 0.95
-    """GAE lambda."""
+class PPOConfig(OnPolicyConfig):
+    """OnPolicyConfig (rollout, passes, lr 3e-4, discount, value weight, clip norm) plus PPO's own."""
+
     clip: float = 0.2
     """Surrogate ratio clip."""
-    lr: float = 3e-4
-    """Initial Adam learning rate."""
     schedule: str = "adaptive"
     """"adaptive" (KL-driven lr) or "fixed"."""
     desired_kl: float = 0.016
@@ -41,21 +31,12 @@ class PPOConfig:
     """Lower bound of the adaptive lr."""
     lr_max: float = 1e-2
     """Upper bound of the adaptive lr."""
-    max_grad_norm: float = 1.0
-    """Global gradient-norm clip."""
     entropy_coef: float = 0.0
     """Entropy bonus (paper: 0)."""
-    value_coef: float = 1.0
-    """Value-loss weight (reference: 2.0; actor and critic are disjoint nets under Adam, so this
-    only sets the critic's share of the joint grad-norm clip; 1.0 stops it crowding out the actor)."""
     clip_value_loss: bool = False
     """Clip the value update like the ratio (reference: off)."""
     normalize_advantage: bool = True
     """Normalise advantages over each rollout."""
-    update_normalizer: bool = True
-    """Fold each rollout into the policy's running obs statistics after its update (if it normalises)."""
-    tf32: bool = True
-    """Updates on CUDA use TF32 matmuls (fp32 accumulate; several times faster on the paper's networks)."""
 
     def __post_init__(self):
         if self.schedule not in ("adaptive", "fixed"):
@@ -65,16 +46,15 @@ class PPOConfig:
 class PPO(OnPolicyLearner):
     """PPO on an ActorCritic; `learn` alternates rollouts and updates, `state_dict` resumes exactly."""
 
+    cfg: PPOConfig
+
     def __init__(self, ac: ActorCritic, cfg: PPOConfig = PPOConfig(), device: str | torch.device = "cpu"):
-        self.cfg = cfg
-        super().__init__(ac, cfg.lr, device)
+        super().__init__(ac, cfg, device)
 
     def rollout(self, env: VecEnv) -> tuple[Rollout, Tensor]:
         """Collect num_steps of sampled actions from every world; returns the buffer and advantages (T, W)."""
         std = self.ac.std.detach()
-        buf, self.obs, last_value = collect(env, self.ac, self.obs, self.cfg.num_steps, self.cfg.gamma, self.stats,
-                                            lambda obs, mean, _: mean + std * torch.randn_like(mean))
-        return buf, gae(buf.rewards, buf.values, buf.dones, last_value, self.cfg.gamma, self.cfg.lam)
+        return self._collect(env, lambda obs, mean, _: mean + std * torch.randn_like(mean))
 
     def _set_lr(self, kl: float) -> None:
         c = self.cfg
@@ -98,38 +78,25 @@ class PPO(OnPolicyLearner):
         adv = adv.flatten(0, 1)
         if c.normalize_advantage:
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        n = adv.shape[0]
-        mb = n // c.num_minibatches
-        ac.train()
-        logs = {"surrogate": [], "value": [], "entropy": [], "kl": []}
-        for _ in range(c.num_epochs):
-            perm = torch.randperm(n, device=self.device)
-            for i in range(c.num_minibatches):
-                idx = perm[i * mb:(i + 1) * mb]
-                mean, value = ac({k: v[idx] for k, v in obs.items()})
-                std = ac.std
-                with torch.no_grad():
-                    kl = (torch.log(std / old_std) + (old_std.square() + (old_mean[idx] - mean).square())
-                          / (2.0 * std.square()) - 0.5).sum(-1).mean()
-                if c.schedule == "adaptive":
-                    self._set_lr(kl.item())
-                ratio = torch.exp(ac.log_prob(mean, actions[idx]) - old_logp[idx])
-                a = adv[idx]
-                surrogate = -torch.min(ratio * a, ratio.clamp(1 - c.clip, 1 + c.clip) * a).mean()
-                v_err = (value - returns[idx]).square()
-                if c.clip_value_loss:
-                    v_clip = old_values[idx] + (value - old_values[idx]).clamp(-c.clip, c.clip)
-                    v_err = torch.max(v_err, (v_clip - returns[idx]).square())
-                value_loss = v_err.mean()
-                entropy = ac.entropy()
-                loss = surrogate + c.value_coef * value_loss - c.entropy_coef * entropy
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(ac.parameters(), c.max_grad_norm)
-                self.optimizer.step()
-                for k, v in zip(logs, (surrogate, value_loss, entropy, kl)):
-                    logs[k].append(v.detach())
-        means = torch.stack([torch.stack(v).mean() for v in logs.values()]).cpu().tolist()
-        out = {f"loss/{k}": m for k, m in zip(list(logs)[:3], means[:3])}
-        out["kl"] = means[3]
-        return out
+
+        def loss_of(idx: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
+            mean, value = ac({k: v[idx] for k, v in obs.items()})
+            std = ac.std
+            with torch.no_grad():
+                kl = (torch.log(std / old_std) + (old_std.square() + (old_mean[idx] - mean).square())
+                      / (2.0 * std.square()) - 0.5).sum(-1).mean()
+            if c.schedule == "adaptive":
+                self._set_lr(kl.item())
+            ratio = torch.exp(ac.log_prob(mean, actions[idx]) - old_logp[idx])
+            a = adv[idx]
+            surrogate = -torch.min(ratio * a, ratio.clamp(1 - c.clip, 1 + c.clip) * a).mean()
+            v_err = (value - returns[idx]).square()
+            if c.clip_value_loss:
+                v_clip = old_values[idx] + (value - old_values[idx]).clamp(-c.clip, c.clip)
+                v_err = torch.max(v_err, (v_clip - returns[idx]).square())
+            value_loss = v_err.mean()
+            entropy = ac.entropy()
+            loss = surrogate + c.value_coef * value_loss - c.entropy_coef * entropy
+            return loss, {"loss/surrogate": surrogate, "loss/value": value_loss, "loss/entropy": entropy, "kl": kl}
+
+        return self._minibatch_steps(adv.shape[0], loss_of)
