@@ -1,4 +1,5 @@
-"""`workflow run mt10_smoke` end to end on a tmp store (one seed to keep CI short), then all cache hits."""
+"""`workflow run mt10_smoke` end to end on a tmp store (one seed to keep CI short), then all cache hits,
+then `workflow compare` tabulating it next to a UniDexGrasp config."""
 
 from __future__ import annotations
 
@@ -37,3 +38,15 @@ def test_mt10_smoke_runs_then_is_all_hits(tmp_path, capsys):
     assert {n["state"] for n in second["nodes"].values()} == {"hit"} and set(second["nodes"]) == set(first["nodes"])
     out = capsys.readouterr().out
     assert out.count("  hit ") == len(first["nodes"]) and "  run " not in out
+
+    one_seed = tmp_path / "mt10_one_seed.toml"
+    one_seed.write_text('preset = "mt10_smoke"\nseeds = [0]\n')
+    assert main(["compare", str(one_seed), "smoke", "--store", str(store), "--out", str(tmp_path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    head = [c.strip() for c in lines[0].strip("|").split("|")]
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.strip("|").split("|")] for line in lines[2:]}
+    assert head[:2] == ["config", "benchmark"] and "iGSL (to saturation) success %" in head
+    igsl = rows[str(one_seed)][head.index("iGSL (to saturation) success %")]
+    assert igsl == f"{summary['igsl']['success_mean']:.1f} ± {summary['igsl']['success_std']:.1f}"
+    assert rows["smoke"][1:] == ["not run"] * (len(head) - 1)  # the UniDexGrasp config, not in this store
+    assert (tmp_path / "ablation.csv").read_text().startswith("config,benchmark,")
