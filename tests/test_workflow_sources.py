@@ -32,10 +32,10 @@ def importable(tmp_path, monkeypatch):
     root.mkdir()
     monkeypatch.syspath_prepend(str(root))
     monkeypatch.setattr(sources, "PROJECT_ROOT", root)
-    before = set(sys.modules)
     yield root
-    for name in set(sys.modules) - before:
-        del sys.modules[name]
+    for name, mod in list(sys.modules.items()):
+        if str(getattr(mod, "__file__", None) or "").startswith(str(root)):
+            del sys.modules[name]
 
 
 def test_walk_follows_relative_function_level_and_submodule_imports_only(importable):
