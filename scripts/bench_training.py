@@ -27,7 +27,7 @@ from sim.bench import bench_objects
 from sim.env import EnvConfig, GraspEnv
 from sim.objects import ObjectSet, TaskTable
 from stages.algo.ppo import PPO, PPOConfig
-from stages.grasp_ppo import PolicyParams, new_state_policy
+from stages.unidexgrasp.grasp_ppo import PolicyParams, new_state_policy
 
 ENV_PARTS = ("_apply_actions", "_simulate", "compute_reward_terms", "_reset_worlds", "_observe")
 
