@@ -1,4 +1,5 @@
-"""Throughput benchmark of GraspEnv: `python -m sim.bench --worlds 1024 4096 16384 --steps 200 [--point-cloud]`.
+"""Throughput benchmark of GraspEnv: `python -m sim.bench --worlds 1024 4096 16384 --steps 200 [--point-cloud]
+[--cloud-resolution 256]`.
 
 Prints one row per world count: env steps/s state-only (and with point clouds), and the ms per
 control step split into physics (collision + solver substeps), observations + reward + resets, and
@@ -22,6 +23,7 @@ import warp as wp
 
 from sim.env import EnvConfig, GraspEnv
 from sim.objects import ObjectSet, TaskTable
+from sim.pointcloud import CloudConfig, SceneCloud
 
 
 def bench_objects(n: int = 8, seed: int = 0) -> ObjectSet:
@@ -95,8 +97,9 @@ def run(worlds: int, steps: int, point_cloud: bool, camera: bool, device: str | 
         row["peer_ms"] = _peer_mjwarp_ms(env, max(steps // 4, 5))
         row["peer_ratio"] = row["peer_ms"] / row["step_ms"]
     if cloud is not None:
-        cloud.compute()
-        row["cloud_ms"] = _timed(env, cloud.compute, max(steps // 4, 5))
+        render = lambda: cloud.compute(env.states[0], env.task_object[env.task_id])
+        render()
+        row["cloud_ms"] = _timed(env, render, max(steps // 4, 5))
         row["cloud_sps"] = worlds / (row["step_ms"] + row["cloud_ms"]) * 1e3
         if camera:
             row["camera_ms"] = _camera_ms(env, max(steps // 4, 5))
@@ -105,11 +108,11 @@ def run(worlds: int, steps: int, point_cloud: bool, camera: bool, device: str | 
 
 def _camera_ms(env: GraspEnv, n: int) -> float:
     """ms per cloud of the SensorCamera backend (render the same 5 views, back-project, sample)."""
-    from sim.pointcloud import CloudConfig, SceneCloud
-
-    cloud = SceneCloud(env, CloudConfig(backend="sensor_camera"))
-    cloud.compute()
-    return _timed(env, cloud.compute, n)
+    cfg = CloudConfig(resolution=env.cfg.cloud.resolution, backend="sensor_camera")
+    cloud = SceneCloud(env.scene, [o.visual for o in env.objects.objects], env.num_worlds, cfg)
+    render = lambda: cloud.compute(env.states[0], env.task_object[env.task_id])
+    render()
+    return _timed(env, render, n)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -118,6 +121,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--point-cloud", action="store_true")
     p.add_argument("--camera", action="store_true", help="also time the SensorCamera cloud backend")
+    p.add_argument("--cloud-resolution", type=int, default=CloudConfig.resolution, help="pixels per camera image side")
     p.add_argument("--device", default=None)
     p.add_argument("--substeps", type=int, default=EnvConfig.substeps, help="physics substeps per control step")
     p.add_argument("--collide-once", action="store_true", help="collision detection once per control step")
@@ -128,12 +132,12 @@ def main(argv: list[str] | None = None) -> None:
     dev = wp.get_device(a.device)
     name = torch.cuda.get_device_name(dev.ordinal) if dev.is_cuda else f"CPU ({dev.name})"
     print(f"device: {name}  warp {wp.__version__}  torch {torch.__version__}  substeps {a.substeps}  "
-          f"collide {'once' if a.collide_once else 'every substep'}  njmax {a.njmax}")
+          f"collide {'once' if a.collide_once else 'every substep'}  njmax {a.njmax}  cloud {a.cloud_resolution}^2 x 5 pixels")
     head = f"{'worlds':>7} {'state sps':>11} {'cloud sps':>11} {'step ms':>8} {'physics':>8} {'obs+rew':>8} {'cloud ms':>9} {'camera ms':>9} {'mjwarp ms':>9} {'env/mjwarp':>10}"
     print(head)
     for w in a.worlds:
         r = run(w, a.steps, a.point_cloud, a.camera, a.device, a.peer, substeps=a.substeps,
-                collide_every_substep=not a.collide_once, njmax=a.njmax)
+                collide_every_substep=not a.collide_once, njmax=a.njmax, cloud=CloudConfig(resolution=a.cloud_resolution))
         f = lambda k, fmt: format(r[k], fmt) if k in r else "-"
         print(f"{w:>7} {f('state_sps', '11.0f')} {f('cloud_sps', '11.0f'):>11} {f('step_ms', '8.2f')} {f('physics_ms', '8.2f')} "
               f"{f('obs_ms', '8.2f')} {f('cloud_ms', '9.2f'):>9} {f('camera_ms', '9.2f'):>9} {f('peer_ms', '9.2f'):>9} "

@@ -23,12 +23,20 @@ EPISODE_LENGTH = 200
 CONTROL_DT = 1.0 / 60.0
 """Policy period in seconds."""
 CAMERA_EYES = ((0.5, 0.0, 0.05), (-0.5, 0.0, 0.05), (0.0, 0.5, 0.05), (0.0, -0.5, 0.05), (0.0, 0.0, 0.55))
-"""The paper's five depth cameras, relative to the table-top centre."""
-CAMERA_TARGET = (0.0, 0.0, 0.05)
-"""All cameras look at this point, relative to the table-top centre."""
+"""The reference's five fixed depth cameras (4 side views, 1 top-down), m, relative to the table-top centre."""
+CAMERA_TARGETS = ((0.0, 0.0, 0.05),) * 4 + ((0.01, 0.0, 0.05),)
+"""The point each camera looks at, relative to the table-top centre (the reference's top camera looks
+1 cm off the vertical, which also keeps its up vector defined)."""
+CAMERA_RESOLUTION = 256
+"""Pixels per side of every camera image (the reference's 256 x 256)."""
+CAMERA_FOV_DEG = 90.0
+"""Field of view of every camera, degrees: Isaac Gym's CameraProperties default (the reference sets none)."""
+CAMERA_MAX_DEPTH = 1.2
+"""m along the optical axis beyond which pixels are dropped (the reference keeps depth > -1.2)."""
+CLOUD_CROP_BOX = ((-1.0, 1.0), (-1.0, 1.0), (0.01, 0.7))
+"""(min, max) per axis, m, table frame: the reference's crop x, y in (-1, 1), z in (0.61, 1.3) of the world
+(the table top at z = 0.6), which drops the table surface."""
 POINT_CLOUD_SIZE = 1024
 """Points in the fused scene cloud P_t."""
-CLOUD_CROP_MIN_Z = 0.01
-"""Points lower than this above the table top are cropped (removes the table surface)."""
 OBJECT_DENSITY = 500.0
 """kg/m^3, the reference's object density."""

@@ -150,7 +150,8 @@ class GraspEnv:
         if config.point_cloud:
             from sim.pointcloud import SceneCloud
 
-            self._cloud = SceneCloud(self, config.cloud)
+            self._cloud = SceneCloud(self.scene, [o.visual for o in objects.objects], self.num_worlds, config.cloud,
+                                     seed=config.seed + 1)
         self.reset()
 
     # ---------------------------------------------------------------- construction
@@ -347,7 +348,7 @@ class GraspEnv:
             "task_id": self.task_id.clone(),
         }
         if self._cloud is not None:
-            obs["point_cloud"], obs["point_label"] = self._cloud.compute()
+            obs["point_cloud"], obs["point_label"] = self._cloud.compute(self.states[0], self.task_object[self.task_id])
         return obs
 
     @_on_env_stream

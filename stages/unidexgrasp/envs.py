@@ -7,9 +7,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from artifacts.store import Artifact
+from sim.constants import CAMERA_RESOLUTION
 from sim.env import EnvConfig, GraspEnv
 from sim.objects import ObjectSet, TaskTable
 from stages.unidexgrasp.tasks import object_set
+from sim.pointcloud import CloudConfig
 
 @dataclass
 class EnvParams:
@@ -23,6 +25,8 @@ class EnvParams:
     """SolverMuJoCo iterations."""
     episode_length: int = 200
     """Control steps per episode (paper: 200)."""
+    cloud_resolution: int = CAMERA_RESOLUTION
+    """Pixels per side of each fixed camera's image when the stage renders point clouds (paper: 256)."""
 
     def __post_init__(self):
         if self.num_worlds < 1:
@@ -41,5 +45,5 @@ def make_env(dataset: Artifact, tasks: TaskTable, params: EnvParams, device: str
     cfg = EnvConfig(num_worlds=num_worlds or params.num_worlds, device=device, point_cloud=point_cloud,
                     episode_length=params.episode_length, substeps=params.substeps,
                     solver_iterations=params.solver_iterations, seed=seed,
-                    stagger_first_episode=stagger)
+                    stagger_first_episode=stagger, cloud=CloudConfig(resolution=params.cloud_resolution))
     return GraspEnv(cfg, subset, tasks)
