@@ -1,5 +1,5 @@
-"""The vision backbones are invariant to point order, take any segment split, freeze cleanly,
-and plug into an actor-critic that saves and reloads."""
+"""The vision backbones are invariant to point order, take any segment split, ignore the points
+labelled -1 (no point), freeze cleanly, and plug into an actor-critic that saves and reloads."""
 
 import pytest
 import torch
@@ -40,6 +40,21 @@ def test_segment_counts_and_cloud_sizes():
     assert torch.isfinite(out).all()
     assert not torch.allclose(out[1], out[2])  # the split changes the feature
     assert net(*scene(B=2, N=40)).shape == (2, 8)  # another cloud size
+
+
+@pytest.mark.parametrize("kind", ["transpn", "pointnet"])
+def test_points_labelled_invalid_change_nothing(kind):
+    """Padding a cloud with points labelled -1 at any coordinates (the environment's empty-view zeros, or
+    garbage) leaves the feature as without them; an all-invalid cloud gives one finite feature."""
+    torch.manual_seed(0)
+    net = make_backbone(10, BackboneConfig(kind=kind, **SMALL)).eval()
+    state, pts, labels = scene(hand_points=[0, 10, 50, 96])
+    pad = torch.randn(4, 40, 3) * 1e3
+    padded = net(state, torch.cat([pts, pad], 1), torch.cat([labels, torch.full((4, 40), -1)], 1))
+    assert torch.allclose(padded, net(state, pts, labels), atol=1e-5)
+    empty = torch.full((4, 32), -1)
+    a, b = net(state, torch.zeros(4, 32, 3), empty), net(state, torch.randn(4, 32, 3), empty)
+    assert torch.isfinite(a).all() and torch.equal(a, b)
 
 
 def test_frozen_backbone_gets_no_gradient(tmp_path):

@@ -1,8 +1,10 @@
 """Point-cloud backbones for vision policies: the paper's PointNet+Transformer and a plain PointNet.
 
-Both map (state (B, S), points (B, N, 3), labels (B, N) int, 0 hand / 1 object) to a feature
-(B, feature_dim); the actor-critic concatenates it with the robot state. N and the number of
-hand/object points may differ between calls and between samples (masked pooling).
+Both map (state (B, S), points (B, N, 3), labels (B, N) int, 0 hand / 1 object / -1 no point) to a
+feature (B, feature_dim); the actor-critic concatenates it with the robot state. N and the number of
+hand/object points may differ between calls and between samples, and points labelled -1 (the
+environment's padding of an empty view) change nothing: pooling is masked, and so is attention over
+the tokens of segments without points.
 """
 
 from __future__ import annotations
@@ -51,10 +53,10 @@ def mlp(dims: list[int], act: type[nn.Module] = nn.ReLU, last_act: bool = True) 
     return nn.Sequential(*layers)
 
 
-def masked_max(features: Tensor, mask: Tensor, empty: Tensor) -> Tensor:
-    """Max over points where mask (B, N) is true of features (B, N, C); `empty` (C,) where none is."""
+def masked_max(features: Tensor, mask: Tensor) -> Tensor:
+    """Max over points where mask (B, N) is true of features (B, N, C); 0 where none is."""
     pooled = features.masked_fill(~mask.unsqueeze(-1), float("-inf")).amax(dim=1)
-    return torch.where(mask.any(dim=1, keepdim=True), pooled, empty.expand_as(pooled))
+    return torch.where(mask.any(dim=1, keepdim=True), pooled, torch.zeros_like(pooled))
 
 
 class _Freezable(nn.Module):
@@ -74,7 +76,8 @@ class _Freezable(nn.Module):
 
 class TransPointNet(_Freezable):
     """Paper backbone: PointNets over hand points, object points and the whole cloud, a state
-    token, a Transformer over the tokens, attention pooling to `pooled_dim`, then an MLP head."""
+    token, a Transformer over the tokens, attention pooling to `pooled_dim`, then an MLP head.
+    A segment (or cloud) without points has no token: it is masked out of the attention."""
 
     def __init__(self, state_dim: int, cfg: BackboneConfig):
         super().__init__()
@@ -83,7 +86,6 @@ class TransPointNet(_Freezable):
         dims = [3, *cfg.point_hidden]
         self.segment_nets = nn.ModuleList([mlp(dims) for _ in range(cfg.num_segments)])
         self.cloud_net = mlp(dims)
-        self.empty = nn.Parameter(torch.zeros(cfg.num_segments, width))
         self.state_net = mlp([state_dim, cfg.state_hidden, width])
         self.token_type = nn.Parameter(torch.zeros(cfg.num_segments + 2, width))
         layer = nn.TransformerEncoderLayer(width, cfg.num_heads, 2 * width, cfg.dropout, batch_first=True, norm_first=True)
@@ -95,14 +97,14 @@ class TransPointNet(_Freezable):
 
     def pooled(self, state: Tensor, points: Tensor, labels: Tensor) -> Tensor:
         """Attention-pooled scene feature (B, pooled_dim), e.g. for clustering tasks."""
-        tokens = [self.state_net(state)]
-        for s, net in enumerate(self.segment_nets):
-            tokens.append(masked_max(net(points), labels == s, self.empty[s]))
-        tokens.append(self.cloud_net(points).amax(dim=1))
+        masks = [labels == s for s in range(self.cfg.num_segments)] + [labels >= 0]
+        nets = [*self.segment_nets, self.cloud_net]
+        tokens = [self.state_net(state)] + [masked_max(net(points), m) for net, m in zip(nets, masks)]
         x = torch.stack(tokens, dim=1) + self.token_type
-        x = self.transformer(x)
+        absent = torch.stack([torch.zeros_like(masks[0][:, 0])] + [~m.any(dim=1) for m in masks], dim=1)
+        x = self.transformer(x, src_key_padding_mask=absent)
         q = self.query.expand(x.shape[0], -1, -1)
-        return self.pool_proj(self.pool(q, x, x, need_weights=False)[0].squeeze(1))
+        return self.pool_proj(self.pool(q, x, x, key_padding_mask=absent, need_weights=False)[0].squeeze(1))
 
     def forward(self, state: Tensor, points: Tensor, labels: Tensor) -> Tensor:
         """(B, feature_dim)."""
@@ -110,7 +112,7 @@ class TransPointNet(_Freezable):
 
 
 class PlainPointNet(_Freezable):
-    """Ablation backbone: one PointNet over [xyz, one-hot label], max pooling, MLP head; no state input."""
+    """Ablation backbone: one PointNet over [xyz, one-hot label], masked max pooling, MLP head; no state input."""
 
     def __init__(self, state_dim: int, cfg: BackboneConfig):
         super().__init__()
@@ -123,7 +125,7 @@ class PlainPointNet(_Freezable):
         """Max-pooled feature (B, pooled_dim)."""
         onehot = nn.functional.one_hot(labels.long().clamp(0, self.cfg.num_segments - 1), self.cfg.num_segments)
         x = self.point_net(torch.cat([points.float(), onehot.float()], dim=-1))
-        return self.pool_proj(x.amax(dim=1))
+        return self.pool_proj(masked_max(x, labels >= 0))
 
     def forward(self, state: Tensor, points: Tensor, labels: Tensor) -> Tensor:
         return self.head(self.pooled(state, points, labels))
