@@ -424,8 +424,7 @@ class SceneCloud:
                     "kept": wp.from_torch(self.kept), "points": wp.from_torch(self.points, dtype=wp.vec3),
                     "labels": wp.from_torch(self.labels, dtype=wp.int8), "keys": wp.from_torch(self.keys)}
         self.rng = np.random.default_rng(seed)
-        self.ray = torch.full((W, N), -1, dtype=torch.int64, device=dev)
-        """(W, N) the ray (camera * resolution^2 + pixel) each point of the last cloud came from; -1 none."""
+        self.ray = torch.full((W, N), -1, dtype=torch.int64, device=dev)  # of the last cloud's points (-1 none)
         if self.cfg.backend == "sensor_camera":
             self._init_camera()
 

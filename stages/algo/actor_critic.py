@@ -95,6 +95,12 @@ class ActorCritic(nn.Module):
             groups.update(dict.fromkeys([self.cfg.cloud_obs, self.cfg.label_obs]))
         return list(groups)
 
+    def freeze_backbone(self, frozen: bool = True) -> None:
+        """Freeze (or release) the vision backbone together with the actor's input normaliser, whose
+        output is the backbone's state token: frozen, neither changes in training."""
+        self.backbone.freeze(frozen)
+        self.actor_spec.frozen = frozen
+
     def update_normalizer(self, obs: Obs) -> None:
         """Fold a batch of observations into the running statistics (no-op without normalisation)."""
         self.actor_spec.update(obs)

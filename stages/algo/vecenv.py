@@ -81,6 +81,7 @@ class ObsSpec(nn.Module):
         self.dims = {g: int(dims[g]) for g in groups}
         self.dim = sum(self.dims.values())
         self.normalizer = RunningMeanStd(self.dim) if normalize else None
+        self.frozen = False  # update() leaves the statistics alone (set with what they feed)
 
     def raw(self, obs: Obs) -> Tensor:
         """(W, dim) float concatenation of the groups, unnormalised."""
@@ -96,8 +97,8 @@ class ObsSpec(nn.Module):
         return torch.cat(parts, dim=1)
 
     def update(self, obs: Obs) -> None:
-        """Fold this batch into the running statistics (no-op without normalisation)."""
-        if self.normalizer is not None:
+        """Fold this batch into the running statistics (no-op without normalisation or when frozen)."""
+        if self.normalizer is not None and not self.frozen:
             self.normalizer.update(self.raw(obs))
 
     def forward(self, obs: Obs) -> Tensor:

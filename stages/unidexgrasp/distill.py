@@ -85,7 +85,7 @@ def run(ctx, inputs, params: DistillParams) -> dict:
     if student is None:
         student = new_student(params.student, teachers[0], obs_dims(env.reset()), params)
     if student.backbone is not None:
-        student.backbone.freeze(False)
+        student.freeze_backbone(False)
     learner = DAgger(student, teachers, torch.as_tensor(owner), params.dagger, ctx.device)
     last = train_resumable(ctx, learner, env, params.iterations, params.checkpoint_every)
     save_policy(ctx.out_dir, learner.student)

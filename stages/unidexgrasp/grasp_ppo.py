@@ -48,7 +48,8 @@ class GraspPPOParams:
     policy: PolicyParams = field(default_factory=PolicyParams)
     """Network of a policy trained from scratch (level 0); later stages inherit their input's."""
     freeze_backbone: bool = True
-    """Vision policies: keep the point-cloud backbone frozen while fine-tuning (paper)."""
+    """Vision policies: keep the point-cloud backbone and the state normaliser feeding it frozen while
+    fine-tuning (paper)."""
     seed: int = 0
     """Torch and environment seed."""
 
@@ -83,7 +84,7 @@ def _train(ctx, inputs, params: GraspPPOParams, indices: np.ndarray, extra: dict
     if ac is None:
         ac = new_state_policy(env, params.policy).to(ctx.device)
     if vision and params.freeze_backbone:
-        ac.backbone.freeze(True)
+        ac.freeze_backbone()
     ppo = PPO(ac, params.ppo, ctx.device)
     last = train_resumable(ctx, ppo, env, params.iterations, params.checkpoint_every, extra)
     save_policy(ctx.out_dir, ac)
