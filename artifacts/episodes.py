@@ -47,7 +47,7 @@ class Episode:
     """(T, N, 3) float16 scene point cloud per step in the table frame (the observation's: origin
     at `sim.constants.TABLE_CENTRE`), or None."""
     cloud_label: np.ndarray | None = None
-    """(T, N) int8 point labels (0 hand, 1 object), or None."""
+    """(T, N) int8 point labels (0 hand, 1 object, -1 no point), or None."""
 
     @property
     def num_steps(self) -> int:

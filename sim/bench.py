@@ -21,7 +21,7 @@ import torch
 import trimesh
 import warp as wp
 
-from sim.env import EnvConfig, GraspEnv
+from sim.env import EnvConfig, GraspEnv, _on_env_stream
 from sim.objects import ObjectSet, TaskTable
 from sim.pointcloud import CloudConfig, SceneCloud
 
@@ -97,22 +97,24 @@ def run(worlds: int, steps: int, point_cloud: bool, camera: bool, device: str | 
         row["peer_ms"] = _peer_mjwarp_ms(env, max(steps // 4, 5))
         row["peer_ratio"] = row["peer_ms"] / row["step_ms"]
     if cloud is not None:
-        render = lambda: cloud.compute(env.states[0], env.task_object[env.task_id])
-        render()
-        row["cloud_ms"] = _timed(env, render, max(steps // 4, 5))
+        row["cloud_ms"] = _cloud_ms(env, cloud, max(steps // 4, 5))
         row["cloud_sps"] = worlds / (row["step_ms"] + row["cloud_ms"]) * 1e3
         if camera:
             row["camera_ms"] = _camera_ms(env, max(steps // 4, 5))
     return row
 
 
+def _cloud_ms(env: GraspEnv, cloud: SceneCloud, n: int) -> float:
+    """ms per cloud of `cloud` for env's current state (torch on the env's stream, as in a step)."""
+    render = _on_env_stream(lambda e: cloud.compute(e.states[0], e.task_object[e.task_id]))
+    render(env)
+    return _timed(env, lambda: render(env), n)
+
+
 def _camera_ms(env: GraspEnv, n: int) -> float:
     """ms per cloud of the SensorCamera backend (render the same 5 views, back-project, sample)."""
     cfg = CloudConfig(resolution=env.cfg.cloud.resolution, backend="sensor_camera")
-    cloud = SceneCloud(env.scene, [o.visual for o in env.objects.objects], env.num_worlds, cfg)
-    render = lambda: cloud.compute(env.states[0], env.task_object[env.task_id])
-    render()
-    return _timed(env, render, n)
+    return _cloud_ms(env, SceneCloud(env.scene, [o.visual for o in env.objects.objects], env.num_worlds, cfg), n)
 
 
 def main(argv: list[str] | None = None) -> None:

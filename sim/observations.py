@@ -15,7 +15,8 @@ Groups (W = worlds):
   | 153:177  | previous action (24)                                                     |
 - `object` (W, 18): position 3, rotation matrix 9 (row-major), linear velocity 3, angular velocity 3.
 - `geometry` (W, G): the task's feature vector from the TaskTable.
-- `point_cloud` (W, 1024, 3) and `point_label` (W, 1024) int8 (0 hand, 1 object), table frame, when enabled.
+- `point_cloud` (W, 1024, 3) and `point_label` (W, 1024) int8 (0 hand, 1 object, -1 no point: xyz 0), table
+  frame, from the fixed cameras (sim/pointcloud.py), when enabled.
 - `task_id` (W,) int64.
 """
 

@@ -7,7 +7,8 @@ The cameras never depend on the object: eyes `sim.constants.CAMERA_EYES` looking
 Each pixel's ray takes the nearest hit among the hand's capsules and boxes (analytic), the object's
 visual mesh (`wp.mesh_query_ray` on a BVH, one wp.Mesh per object) and the table top, so the hand
 occludes the object and vice versa. A pixel is valid when its hit is on the hand or the object,
-inside the crop box and within the depth range; table hits and misses are not.
+inside the crop box and within the depth range; table hits and misses are not. One thread per image
+row casts only the pixels whose rays can meet a sphere bounding the hand and the object.
 
 The cloud is `CloudConfig.points` of the valid pixels drawn uniformly without replacement (a valid
 pixel is repeated only when fewer are valid). A world with no valid pixel at all (everything out of
@@ -373,10 +374,12 @@ def _backproject(mode: int, seed: int, quota: float, depth: wp.array3d(dtype=wp.
 
 
 class SceneCloud:
-    """Point clouds of a batch of worlds seen by the fixed cameras.
+    """Point clouds of a batch of worlds seen by the fixed cameras (`cameras`).
 
     Inputs are explicit: the scene layout (`sim.scene.Scene`: model, bodies and shapes per world, the
     object body), the objects' visual meshes, and per call the state and each world's object index.
+    After a call, `ray` (W, N) int64 names the pixel (camera * resolution^2 + row * resolution +
+    column) each point came from (-1: no point), for checks and visualisation.
     """
 
     def __init__(self, scene, meshes: Sequence[tuple[np.ndarray, np.ndarray]], num_worlds: int,
@@ -424,7 +427,7 @@ class SceneCloud:
                     "kept": wp.from_torch(self.kept), "points": wp.from_torch(self.points, dtype=wp.vec3),
                     "labels": wp.from_torch(self.labels, dtype=wp.int8), "keys": wp.from_torch(self.keys)}
         self.rng = np.random.default_rng(seed)
-        self.ray = torch.full((W, N), -1, dtype=torch.int64, device=dev)  # of the last cloud's points (-1 none)
+        self.ray = torch.full((W, N), -1, dtype=torch.int64, device=dev)
         if self.cfg.backend == "sensor_camera":
             self._init_camera()
 

@@ -36,7 +36,7 @@ class BackboneConfig:
     feature_dim: int = 128
     """Output feature size."""
     num_segments: int = 2
-    """Point labels 0..num_segments-1 (0 hand, 1 object)."""
+    """Point labels 0..num_segments-1 (0 hand, 1 object); labels < 0 mark no point."""
 
     def __post_init__(self):
         if self.kind not in ("transpn", "pointnet"):
