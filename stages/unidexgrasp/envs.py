@@ -10,8 +10,8 @@ from artifacts.store import Artifact
 from sim.constants import CAMERA_RESOLUTION
 from sim.env import EnvConfig, GraspEnv
 from sim.objects import ObjectSet, TaskTable
-from stages.unidexgrasp.tasks import object_set
 from sim.pointcloud import CloudConfig
+from stages.unidexgrasp.tasks import object_set
 
 @dataclass
 class EnvParams:
