@@ -16,14 +16,15 @@ import torch
 import trimesh
 from algo_reach_env import one_thread  # noqa: F401 (autouse fixture)
 
-from sim import EnvConfig, GraspEnv, ObjectSet, TaskTable
+from sim.env import EnvConfig, GraspEnv
+from sim.objects import ObjectSet, TaskTable
 from sim.pointcloud import CloudConfig
 from stages.algo.ppo import PPO, PPOConfig
 from stages.algo.vecenv import obs_dims
 from stages.algo.vision_backbone import BackboneConfig
-from stages.distill import DistillParams, new_student
-from stages.evaluation import Team
-from stages.grasp_ppo import PolicyParams, new_state_policy
+from stages.unidexgrasp.distill import DistillParams, new_student
+from stages.unidexgrasp.evaluation import Team
+from stages.unidexgrasp.grasp_ppo import PolicyParams, new_state_policy
 
 PRIVILEGED = ("object", "geometry", "task_id")
 """Observation groups computed from the object's simulator state or the task, not from the cameras."""
