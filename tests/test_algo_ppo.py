@@ -98,3 +98,17 @@ def test_episode_stats_average_each_reward_term_and_the_overflow_share_per_step(
     assert s["reward/reach"] == -2.0 and s["contact_overflow"] == 0.25 and "success" not in s
     assert s["return"] == 2.0 and s["episodes"] == 2
     assert "reward/reach" not in stats.read()  # read() starts a new interval
+
+
+def test_adaptive_lr_follows_the_kl_on_the_device_and_the_optimiser_reads_it():
+    """KL above twice the target divides lr by 1.5 (floored at lr_min), below half multiplies it by 1.5
+    (capped at lr_max), in between keeps it; the optimiser's param groups read the same scalar."""
+    env = PointMassReach(8, seed=0)
+    ppo = make_ppo(env, 0, lr=1e-3, desired_kl=0.01, lr_min=5e-4, lr_max=2e-3)
+    seen = []
+    for kl in (0.05, 0.05, 0.001, 0.01, 0.001, 0.001):
+        ppo._set_lr(torch.tensor(kl))
+        seen.append(ppo.lr)
+        assert all(g["lr"] is ppo.lr_t for g in ppo.optimizer.param_groups)
+    expected = [1e-3 / 1.5, 5e-4, 7.5e-4, 7.5e-4, 1.125e-3, 1.6875e-3]
+    assert seen == pytest.approx(expected, rel=1e-6)

@@ -65,12 +65,19 @@ class OnPolicyLearner:
         self.cfg = cfg
         self.device = torch.device(device)
         self.ac = ac.to(self.device)
-        self.lr = cfg.lr
-        self.optimizer = torch.optim.Adam([p for p in ac.parameters() if p.requires_grad], lr=cfg.lr)
+        self.lr_t = torch.tensor(float(cfg.lr), device=self.device)
+        """The learning rate as a device scalar the optimiser reads, so a schedule can set it from a
+        device-side quantity (PPO's KL) without a host synchronisation per minibatch."""
+        self.optimizer = torch.optim.Adam([p for p in ac.parameters() if p.requires_grad], lr=self.lr_t, fused=True)
         self.iteration = 0
         self.env_steps = 0
         self.obs: Obs | None = None
         self.stats: EpisodeStats | None = None
+
+    @property
+    def lr(self) -> float:
+        """The current learning rate (reads the device scalar: a host synchronisation)."""
+        return float(self.lr_t)
 
     def rollout(self, env: VecEnv) -> tuple[Rollout, Tensor]:
         raise NotImplementedError
@@ -152,7 +159,10 @@ class OnPolicyLearner:
         """Restore from state_dict(); the next learn() resets the environment."""
         self.ac.load_state_dict(sd["ac"])
         self.optimizer.load_state_dict(sd["optimizer"])
-        self.lr, self.iteration, self.env_steps = sd["lr"], sd["iteration"], sd["env_steps"]
+        self.lr_t.fill_(sd["lr"])
+        for g in self.optimizer.param_groups:   # loading put a copy there; the schedule writes lr_t
+            g["lr"] = self.lr_t
+        self.iteration, self.env_steps = sd["iteration"], sd["env_steps"]
         torch.set_rng_state(sd["rng"].cpu())
         if "cuda_rng" in sd and self.device.type == "cuda":
             torch.cuda.set_rng_state(sd["cuda_rng"].cpu(), self.device)

@@ -56,14 +56,12 @@ class PPO(OnPolicyLearner):
         std = self.ac.std.detach()
         return self._collect(env, lambda obs, mean, _: mean + std * torch.randn_like(mean))
 
-    def _set_lr(self, kl: float) -> None:
-        c = self.cfg
-        if kl > 2.0 * c.desired_kl:
-            self.lr = max(c.lr_min, self.lr / 1.5)
-        elif kl < 0.5 * c.desired_kl:
-            self.lr = min(c.lr_max, self.lr * 1.5)
-        for g in self.optimizer.param_groups:
-            g["lr"] = self.lr
+    def _set_lr(self, kl: Tensor) -> None:
+        """The adaptive schedule, on the device: lr / 1.5 (>= lr_min) when kl > 2 desired_kl,
+        lr x 1.5 (<= lr_max) when kl < desired_kl / 2 (the optimiser reads `lr_t` in place)."""
+        c, lr = self.cfg, self.lr_t
+        lr.copy_(torch.where(kl > 2.0 * c.desired_kl, (lr / 1.5).clamp(min=c.lr_min),
+                             torch.where(kl < 0.5 * c.desired_kl, (lr * 1.5).clamp(max=c.lr_max), lr)))
 
     def update(self, buf: Rollout, adv: Tensor) -> dict:
         """num_epochs x num_minibatches clipped-surrogate steps; returns mean losses and KL."""
@@ -86,7 +84,7 @@ class PPO(OnPolicyLearner):
                 kl = (torch.log(std / old_std) + (old_std.square() + (old_mean[idx] - mean).square())
                       / (2.0 * std.square()) - 0.5).sum(-1).mean()
             if c.schedule == "adaptive":
-                self._set_lr(kl.item())
+                self._set_lr(kl)
             ratio = torch.exp(ac.log_prob(mean, actions[idx]) - old_logp[idx])
             a = adv[idx]
             surrogate = -torch.min(ratio * a, ratio.clamp(1 - c.clip, 1 + c.clip) * a).mean()
