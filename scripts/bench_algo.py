@@ -17,19 +17,21 @@ import warnings
 
 import torch
 
+from sim.layout import NUM_ACTIONS
+from sim.observations import OBJECT_DIM, ROBOT_DIM
 from stages.algo.actor_critic import ActorCritic, ActorCriticConfig
 from stages.algo.kmeans import KMeansConfig, kmeans
 from stages.algo.learner import tf32_matmuls
 from stages.algo.ppo import PPO, PPOConfig
 
-DIMS = {"robot": 177, "object": 18, "geometry": 64}
+DIMS = {"robot": ROBOT_DIM, "object": OBJECT_DIM, "geometry": 64}
 
 
 class SyntheticGraspEnv:
     """Random observations of the grasp env's sizes; done every 200 steps with time_outs."""
 
     def __init__(self, num_envs: int, device: str):
-        self.num_envs, self.num_actions, self.device = num_envs, 24, torch.device(device)
+        self.num_envs, self.num_actions, self.device = num_envs, NUM_ACTIONS, torch.device(device)
         self.t = 0
 
     def _obs(self):

@@ -17,6 +17,7 @@ import torch
 from sim.bench import bench_objects
 from sim.env import EnvConfig, GraspEnv
 from sim.hand import DriveConfig
+from sim.layout import FINGERS, NUM_ACTIONS
 from sim.objects import TaskTable
 
 
@@ -27,12 +28,12 @@ def run(ke: float, worlds: int, steps: int, device: str | None, substeps: int = 
     env = GraspEnv(EnvConfig(num_worlds=worlds, device=device, drive=drive, substeps=substeps), objs, TaskTable.upright(objs))
     g = torch.Generator(device=env.device).manual_seed(0)
     peak = torch.zeros(worlds, device=env.device)
-    mean = torch.zeros(worlds, 24, device=env.device)
+    mean = torch.zeros(worlds, NUM_ACTIONS, device=env.device)
     for t in range(steps):
         if t % 20 == 0:
-            mean = torch.randn(worlds, 24, device=env.device, generator=g) * 0.5
-        a = mean + torch.randn(worlds, 24, device=env.device, generator=g) * 0.8
-        a[:, 6:] = 0.0
+            mean = torch.randn(worlds, NUM_ACTIONS, device=env.device, generator=g) * 0.5
+        a = mean + torch.randn(worlds, NUM_ACTIONS, device=env.device, generator=g) * 0.8
+        a[:, FINGERS] = 0.0
         env.step(a)
         peak = torch.maximum(peak, env.body_qd[:, env.scene.object_body, :3].norm(dim=-1))
     z = env.keypoints()["rise"]

@@ -21,7 +21,10 @@ from newton.sensors import SensorContact
 from newton.solvers import SolverMuJoCo
 
 from sim.constants import CONTROL_DT, EPISODE_LENGTH, GOAL_HEIGHT, TABLE_TOP_Z
-from sim.hand import DriveConfig, MJCFHand
+from sim.hand import DriveConfig
+from sim.hand_mjcf import HandConfig
+from sim.layout import (FINGER_ACTIONS, FINGERS, NUM_ACTIONS, NUM_FINGERTIPS, OBJECT_POS, OBJECT_QUAT, OBJECT_Z, ROOT,
+                        ROOT_Z)
 from sim.objects import ObjectSet, TaskTable
 from sim.observations import object_obs, points_on_bodies, robot_obs
 from sim.pointcloud import CloudConfig
@@ -73,8 +76,8 @@ class EnvConfig:
     worlds (notify_model_changed costs about a third of a physics step), paid once per batch."""
     seed: int = 0
     """Task sampling seed."""
-    hand: MJCFHand | None = None
-    """A user MJCF hand with its actuator mapping; None = the built-in Shadow-kinematics hand."""
+    hand: HandConfig = field(default_factory=HandConfig)
+    """The hand: the built-in Shadow-kinematics hand (default) or a user MJCF hand with its mapping."""
     drive: DriveConfig = field(default_factory=DriveConfig)
     """Hand servo gains."""
     contact: ContactConfig = field(default_factory=ContactConfig)
@@ -140,7 +143,7 @@ class GraspEnv:
             raise ValueError(f"TaskTable.object_index must lie in [0, {len(objects)}) for this ObjectSet")
         self.objects, self.tasks = objects, tasks
         self.num_worlds = self.num_envs = config.num_worlds  # num_envs: the algorithms' VecEnv name
-        self.num_actions = 24
+        self.num_actions = NUM_ACTIONS
         with wp.ScopedDevice(self.wp_device):
             self._build()
         self._init_torch(tasks)
@@ -186,12 +189,12 @@ class GraspEnv:
         self.body_q = wp.to_torch(s0.body_q).view(W, B, 7)
         self.body_qd = wp.to_torch(s0.body_qd).view(W, B, 6)
         self.target = wp.to_torch(self.control.joint_target_q).view(W, C)
-        self.tip_force = wp.to_torch(self.tip_sensor.total_force).view(W, 5, 3)
+        self.tip_force = wp.to_torch(self.tip_sensor.total_force).view(W, NUM_FINGERTIPS, 3)
         h = sc.hand
         t = lambda a, dt=torch.float32: torch.as_tensor(np.asarray(a), dtype=dt, device=dev)
         self.act_idx = t(h.actuated, torch.long)
         self.act_lower, self.act_upper = t(h.lower), t(h.upper)
-        finger = [i for i, n in enumerate(h.dof_names) if not n.startswith("root")]
+        finger = h.observed
         self.finger_coords = t(finger, torch.long)
         self.finger_lower = t(self.model.joint_limit_lower.numpy()[:D][finger])
         self.finger_upper = t(self.model.joint_limit_upper.numpy()[:D][finger])
@@ -199,7 +202,7 @@ class GraspEnv:
         self.finger_kd = t(self.model.joint_target_kd.numpy()[:D][finger])
         self.finger_effort = t(self.model.joint_effort_limit.numpy()[:D][finger])
         self.default_q = t(self.model.joint_q.numpy()[:C])
-        self.root_q0 = self.default_q[:6].clone()
+        self.root_q0 = self.default_q[ROOT].clone()
         step = [self.cfg.root_step] * 3 + [self.cfg.root_rot_step] * 3
         self.root_step = t(step)
         self.tip_bodies = t(h.tip_bodies, torch.long)
@@ -222,7 +225,7 @@ class GraspEnv:
         self.task_id = torch.zeros(W, dtype=torch.long, device=dev)
         self.progress = torch.zeros(W, dtype=torch.long, device=dev)
         self.success = torch.zeros(W, dtype=torch.bool, device=dev)
-        self.prev_action = torch.zeros(W, 24, device=dev)
+        self.prev_action = torch.zeros(W, NUM_ACTIONS, device=dev)
         self.nonfinite_resets = torch.zeros((), dtype=torch.long, device=dev)
         self.overflow = wp.to_torch(self._overflow)
         self._world_mask_t = wp.to_torch(self._world_mask)
@@ -284,15 +287,15 @@ class GraspEnv:
 
     # ---------------------------------------------------------------- internals
     def _apply_actions(self, a: torch.Tensor):
-        root_q = self.joint_q[:, :6]
+        root_q = self.joint_q[:, ROOT]
         lead = self.root_step * self.cfg.root_lead
-        root_t = self.target[:, :6] + a[:, :6] * self.root_step
+        root_t = self.target[:, ROOT] + a[:, ROOT] * self.root_step
         root_t = torch.minimum(torch.maximum(root_t, root_q - lead), root_q + lead)
-        root_t = torch.minimum(torch.maximum(root_t, self.root_q0 + self.act_lower[:6]), self.root_q0 + self.act_upper[:6])
-        lo, hi = self.act_lower[6:], self.act_upper[6:]
-        fingers = lo + 0.5 * (a[:, 6:] + 1.0) * (hi - lo)
-        self.target[:, :6] = root_t
-        self.target[:, self.act_idx[6:]] = fingers
+        root_t = torch.minimum(torch.maximum(root_t, self.root_q0 + self.act_lower[ROOT]), self.root_q0 + self.act_upper[ROOT])
+        lo, hi = self.act_lower[FINGERS], self.act_upper[FINGERS]
+        fingers = lo + 0.5 * (a[:, FINGERS] + 1.0) * (hi - lo)
+        self.target[:, ROOT] = root_t
+        self.target[:, self.act_idx[FINGERS]] = fingers
 
     def _physics(self):
         s = self.states
@@ -366,7 +369,7 @@ class GraspEnv:
         """Unscaled reward terms (W,) of the current state (see sim.reward); actions (W, 24) give a_z."""
         st = self._state()
         return reward_terms(self.cfg.reward, st["obj_pos"], st["palm_pos"], st["tip_pos"], self.goal,
-                            self.task_z[self.task_id], 0.0, actions[:, 2])
+                            self.task_z[self.task_id], 0.0, actions[:, ROOT_Z])
 
     def _reset_worlds(self, mask: torch.Tensor, new_task: torch.Tensor, any_new: bool,
                       task_ids: torch.Tensor | None = None):
@@ -388,9 +391,9 @@ class GraspEnv:
             self._world_mask_t[:W].copy_(mask)
             self.solver.reset(self.states[0], world_mask=self._world_mask)
             q = self.default_q.expand(W, -1).clone()
-            q[:, -7:-4] = self.table_centre
-            q[:, -5] += self.task_z[self.task_id]
-            q[:, -4:] = quat_mul(yaw_quat(self.task_yaw[self.task_id]), self.task_quat[self.task_id])
+            q[:, OBJECT_POS] = self.table_centre
+            q[:, OBJECT_Z] += self.task_z[self.task_id]
+            q[:, OBJECT_QUAT] = quat_mul(yaw_quat(self.task_yaw[self.task_id]), self.task_quat[self.task_id])
             m = mask[:, None]
             self.joint_q.copy_(torch.where(m, q, self.joint_q))
             self.joint_qd.copy_(torch.where(m, torch.zeros_like(self.joint_qd), self.joint_qd))
@@ -405,14 +408,14 @@ class GraspEnv:
     # ---------------------------------------------------------------- scripting and probes
     def finger_actions(self, pose_deg: dict[str, float]) -> torch.Tensor:
         """(18,) finger actions whose targets are `pose_deg` (finger DoF name -> degrees; others 0)."""
-        names = [self.scene.hand.dof_names[i] for i in self.scene.hand.actuated[6:]]
+        names = [self.scene.hand.dof_names[i] for i in self.scene.hand.actuated[FINGERS]]
         unknown = set(pose_deg) - set(names)
         if unknown:
             raise ValueError(f"finger_actions: unknown finger DoFs {sorted(unknown)}; the hand has {names}")
-        q = torch.zeros(18, device=self.device)
+        q = torch.zeros(FINGER_ACTIONS, device=self.device)
         for k, v in pose_deg.items():
             q[names.index(k)] = math.radians(v)
-        lo, hi = self.act_lower[6:], self.act_upper[6:]
+        lo, hi = self.act_lower[FINGERS], self.act_upper[FINGERS]
         return (2 * (q - lo) / (hi - lo) - 1).clamp(-1, 1)
 
     @_on_env_stream

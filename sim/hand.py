@@ -1,4 +1,5 @@
-"""The five-finger hand: Shadow Hand kinematics at human dimensions, built in code, or a user MJCF.
+"""The built-in five-finger hand: Shadow Hand kinematics at human dimensions, built in code (a user
+MJCF hand is `sim.hand_mjcf`'s).
 
 Hand frame (the palm link's frame at zero joint angles): x points from the wrist along the fingers,
 y towards the thumb, z out of the back of the hand, so the palm (grasping side) faces -z. Every link
@@ -24,6 +25,8 @@ import warp as wp
 
 import newton
 from newton import JointTargetMode, ModelBuilder
+
+from sim.layout import ROOT_DOFS
 
 Vec3 = tuple[float, float, float]
 
@@ -150,6 +153,13 @@ class DriveConfig:
     """Finger joint torque limit [N m]."""
     armature: float = 1e-3
     """Finger joint armature [kg m^2]."""
+    hold_ke: float = 60.0
+    """Stiffness of the servos holding an MJCF hand's unmapped joints at rest [N m/rad or N/m]: the root
+    rotation's, as a held wrist carries the hand's contact loads like the root does."""
+    hold_kd: float = 6.0
+    """Damping of the holding servos [N m s/rad or N s/m]."""
+    hold_effort: float = 60.0
+    """Torque (force) limit of the holding servos [N m or N]."""
     friction: float = 1.0
     """Hand shape friction coefficient."""
 
@@ -174,6 +184,11 @@ class HandLayout:
     tip_bodies: list[int]
     tip_offsets: np.ndarray
     """(5, 3) tip offset in each distal link's frame [m]."""
+    observed: np.ndarray
+    """Hand-local joint_q coordinates of the finger DoFs the observations report (the actuated ones and
+    those that follow them; an MJCF hand's held joints are left out), joint order."""
+    grasp_pose_deg: dict[str, float]
+    """A closed power grasp, finger DoF name -> degrees (others at 0): the scripted grasps' target."""
     palm_point: np.ndarray = field(default_factory=lambda: np.array(PALM_POINT))
     """(3,) palm-centre point in the palm link's frame [m]."""
 
@@ -186,7 +201,7 @@ def _dof(axis: Vec3, lo: float, hi: float, ke: float, kd: float, effort: float, 
                                        actuator_mode=mode)
 
 
-def _root_dofs(drive: DriveConfig) -> tuple[list, list]:
+def root_dofs(drive: DriveConfig) -> tuple[list, list]:
     """The root D6 joint's 3 linear and 3 angular servo DoFs."""
     axes = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
     lin = [_dof(a, lo, hi, drive.root_linear_ke, drive.root_linear_kd, drive.root_linear_effort, 0.0)
@@ -196,6 +211,12 @@ def _root_dofs(drive: DriveConfig) -> tuple[list, list]:
     return lin, ang
 
 
+def root_limits() -> tuple[list[float], list[float]]:
+    """Lower and upper limits of the root channels (x, y, z, rx, ry, rz) about the initial pose."""
+    lim = ROOT_LINEAR_LIMITS + ROOT_ANGULAR_LIMITS
+    return [l for l, _ in lim], [h for _, h in lim]
+
+
 def build_hand(b: ModelBuilder, root: wp.transform, drive: DriveConfig, shape_cfg: ModelBuilder.ShapeConfig) -> HandLayout:
     """Add the procedural hand to builder `b` with its wrist at `root` (world frame); returns its layout."""
     gc = {"mujoco:gravcomp": 1.0}
@@ -203,7 +224,7 @@ def build_hand(b: ModelBuilder, root: wp.transform, drive: DriveConfig, shape_cf
     palm = b.add_link(xform=root, label="palm", custom_attributes=gc)
     hx, hy, hz = PALM_HALF_EXTENTS
     b.add_shape_box(palm, xform=wp.transform((hx, 0.0, 0.0), wp.quat_identity()), hx=hx, hy=hy, hz=hz, cfg=shape_cfg)
-    lin, ang = _root_dofs(drive)
+    lin, ang = root_dofs(drive)
     joints = [b.add_joint_d6(-1, palm, parent_xform=root, linear_axes=lin, angular_axes=ang, label="root")]
     links = {"palm": (palm, (0.0, 0.0, 0.0))}
     joint_of_dof: dict[str, int] = {}
@@ -235,88 +256,13 @@ def build_hand(b: ModelBuilder, root: wp.transform, drive: DriveConfig, shape_cf
                 b.set_joint_mimic(joint_of_dof[f.name], joint_of_dof[f.coupled_to], coeffs=(0.0, 1.0))
     b.add_articulation(joints, label="hand")
     all_dofs = [f for row in JOINTS for f in row.dofs]
-    act = [i for i in range(6)] + [6 + k for k, f in enumerate(all_dofs) if f.coupled_to is None]
-    lo = [l for l, _ in ROOT_LINEAR_LIMITS + ROOT_ANGULAR_LIMITS] + [f.lower for f in all_dofs if f.coupled_to is None]
-    hi = [h for _, h in ROOT_LINEAR_LIMITS + ROOT_ANGULAR_LIMITS] + [f.upper for f in all_dofs if f.coupled_to is None]
+    act = list(range(ROOT_DOFS)) + [ROOT_DOFS + k for k, f in enumerate(all_dofs) if f.coupled_to is None]
+    lo, hi = root_limits()
+    lo += [f.lower for f in all_dofs if f.coupled_to is None]
+    hi += [f.upper for f in all_dofs if f.coupled_to is None]
     tip_offsets = np.array([np.array(next(r.direction for r in JOINTS if r.name == n)) * TIP_OFFSET for n in FINGERTIP_LINKS])
     return HandLayout(
         dof_names=names, actuated=np.array(act) + coord0, lower=np.array(lo), upper=np.array(hi),
         coord_count=b.joint_coord_count - coord0, body_names=["palm"] + [r.name for r in JOINTS],
-        palm_body=palm - body0, tip_bodies=[links[n][0] - body0 for n in FINGERTIP_LINKS], tip_offsets=tip_offsets)
-
-
-@dataclass(frozen=True)
-class MJCFHand:
-    """A user-supplied MJCF hand and the mapping of the 18 finger action channels onto its joints.
-
-    The importer (`ModelBuilder.add_mjcf`) keeps the file's bodies, joints, shapes, limits and
-    equality constraints (couplings); the environment adds the 6-DoF root D6 joint, turns every
-    hand shape into the self-collision-free hand group with `DriveConfig.friction`, and drives each
-    mapped joint with a position servo of `DriveConfig` gains over the joint's limits. Joints not in
-    `actuated` are left passive (their MJCF actuators, if any, are not used).
-    """
-
-    path: str
-    """MJCF file."""
-    actuated: tuple[str, ...]
-    """18 joint names (labels or label suffixes), the order of action channels 6..23."""
-    fingertips: tuple[str, ...]
-    """5 body names of the distal links, FF, MF, RF, LF, TH."""
-    palm: str
-    """Body name of the palm (the root body the D6 root joint moves)."""
-    tip_offsets: tuple[Vec3, ...] = ((0.0, 0.0, TIP_OFFSET),) * 5
-    """Tip point of each fingertip body in its frame [m] (Shadow MJCF: +0.02 along local z)."""
-    palm_point: Vec3 = (0.0, -0.02, 0.08)
-    """Palm-centre point in the palm frame [m] (Shadow MJCF: the reference's 0.08 z - 0.02 y)."""
-
-    def __post_init__(self):
-        if len(self.actuated) != 18 or len(self.fingertips) != 5 or len(self.tip_offsets) != 5:
-            raise ValueError(f"MJCFHand({self.path}): needs 18 actuated joints, 5 fingertips and 5 tip offsets; got "
-                             f"{len(self.actuated)}, {len(self.fingertips)}, {len(self.tip_offsets)}")
-
-
-def _find(labels: list[str], name: str, what: str, path: str) -> int:
-    hits = [i for i, l in enumerate(labels) if l == name or l.endswith("/" + name) or l.endswith(":" + name)]
-    if len(hits) != 1:
-        raise ValueError(f"MJCF hand {path}: {what} {name!r} matches {len(hits)} of {labels}")
-    return hits[0]
-
-
-def build_mjcf_hand(b: ModelBuilder, spec: MJCFHand, root: wp.transform, drive: DriveConfig,
-                    shape_cfg: ModelBuilder.ShapeConfig) -> HandLayout:
-    """Import `spec.path` into builder `b` with its root body on a 6-DoF D6 root at `root`; returns its layout."""
-    body0, joint0, coord0, shape0 = b.body_count, b.joint_count, b.joint_coord_count, b.shape_count
-    lin, ang = _root_dofs(drive)
-    b.add_mjcf(spec.path, xform=root, base_joint={"joint_type": newton.JointType.D6, "linear_axes": lin,
-                                                   "angular_axes": ang, "label": "root"},
-               enable_self_collisions=False, parse_visuals=False)
-    for s in range(shape0, b.shape_count):
-        b.shape_collision_group[s] = shape_cfg.collision_group
-        b.shape_material_mu[s] = shape_cfg.mu
-        b.shape_material_mu_torsional[s] = shape_cfg.mu_torsional
-    labels = list(b.joint_label[joint0:])
-    body_labels = list(b.body_label[body0:])
-    names, act = ["root_x", "root_y", "root_z", "root_rx", "root_ry", "root_rz"], list(range(6))
-    for j in range(joint0 + 1, b.joint_count):
-        for k in range(b.joint_qd_start[j], b.joint_qd_start[j + 1] if j + 1 < b.joint_count else b.joint_dof_count):
-            names.append(b.joint_label[j])
-            b.joint_target_mode[k] = int(JointTargetMode.NONE)
-            b.joint_target_ke[k] = b.joint_target_kd[k] = 0.0
-    lo, hi = [l for l, _ in ROOT_LINEAR_LIMITS + ROOT_ANGULAR_LIMITS], [h for _, h in ROOT_LINEAR_LIMITS + ROOT_ANGULAR_LIMITS]
-    for name in spec.actuated:
-        j = joint0 + _find(labels, name, "joint", spec.path)
-        if b.joint_dof_dim[j] != (0, 1) and b.joint_dof_dim[j] != (1, 0):
-            raise ValueError(f"MJCF hand {spec.path}: actuated joint {name!r} must have one DoF")
-        k = b.joint_qd_start[j]
-        b.joint_target_mode[k] = int(JointTargetMode.POSITION)
-        b.joint_target_ke[k], b.joint_target_kd[k] = drive.finger_ke, drive.finger_kd
-        b.joint_effort_limit[k], b.joint_armature[k] = drive.finger_effort, max(b.joint_armature[k], drive.armature)
-        act.append(b.joint_q_start[j] - coord0)
-        lo.append(b.joint_limit_lower[k])
-        hi.append(b.joint_limit_upper[k])
-    return HandLayout(
-        dof_names=names, actuated=np.array(act) + coord0, lower=np.array(lo), upper=np.array(hi),
-        coord_count=b.joint_coord_count - coord0, body_names=body_labels,
-        palm_body=_find(body_labels, spec.palm, "palm body", spec.path),
-        tip_bodies=[_find(body_labels, n, "fingertip body", spec.path) for n in spec.fingertips],
-        tip_offsets=np.array(spec.tip_offsets, dtype=np.float64), palm_point=np.array(spec.palm_point))
+        palm_body=palm - body0, tip_bodies=[links[n][0] - body0 for n in FINGERTIP_LINKS], tip_offsets=tip_offsets,
+        observed=np.arange(ROOT_DOFS, ROOT_DOFS + len(all_dofs)), grasp_pose_deg=dict(POWER_GRASP_DEG))

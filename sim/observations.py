@@ -2,7 +2,8 @@
 world axes); velocities in world axes; quaternions xyzw.
 
 Groups (W = worlds):
-- `robot` (W, 177), the paper's robot state, in this order:
+- `robot` (W, 177), the paper's robot state, in this order (for the 22 finger DoFs of the built-in and
+  the Shadow hands; `robot_slices(n)` gives the layout of a hand that reports n):
   | slice    | content                                                                  |
   |----------|--------------------------------------------------------------------------|
   | 0:22     | finger joint positions, scaled to [-1, 1] over the joint limits            |
@@ -22,16 +23,29 @@ Groups (W = worlds):
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
+from sim.layout import FINGER_DOFS, NUM_ACTIONS, NUM_FINGERTIPS
 from sim.transforms import quat_rotate, quat_to_matrix
 
-ROBOT_DIM = 177
+TIP_STATE = 13
+"""Per fingertip: position 3, quaternion 4, linear velocity 3, angular velocity 3."""
 OBJECT_DIM = 18
-ROBOT_SLICES = {"joint_pos": slice(0, 22), "joint_vel": slice(22, 44), "dof_force": slice(44, 66),
-                "fingertips": slice(66, 131), "tip_force": slice(131, 146), "palm_pos": slice(146, 149),
-                "palm_quat": slice(149, 153), "prev_action": slice(153, 177)}
-"""Named slices of the `robot` group."""
+
+
+def robot_slices(finger_dofs: int = FINGER_DOFS) -> dict[str, slice]:
+    """Named slices of the `robot` group of a hand that reports `finger_dofs` finger DoFs."""
+    sizes = {"joint_pos": finger_dofs, "joint_vel": finger_dofs, "dof_force": finger_dofs,
+             "fingertips": NUM_FINGERTIPS * TIP_STATE, "tip_force": NUM_FINGERTIPS * 3, "palm_pos": 3,
+             "palm_quat": 4, "prev_action": NUM_ACTIONS}
+    ends = np.cumsum(list(sizes.values()))
+    return {k: slice(int(e - n), int(e)) for (k, n), e in zip(sizes.items(), ends)}
+
+
+ROBOT_SLICES = robot_slices()
+"""Named slices of the `robot` group (the table above)."""
+ROBOT_DIM = ROBOT_SLICES["prev_action"].stop
 
 
 def robot_obs(finger_q: torch.Tensor, finger_qd: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor,
@@ -40,8 +54,8 @@ def robot_obs(finger_q: torch.Tensor, finger_qd: torch.Tensor, lower: torch.Tens
     """Concatenate the robot group, (W, 177). finger_* (W, 22); tip_q (W, 5, 7) table frame; tip_qd (W, 5, 6)."""
     W = finger_q.shape[0]
     pos = 2.0 * (finger_q - lower) / (upper - lower) - 1.0
-    tips = torch.cat([tip_q, tip_qd], -1).reshape(W, 65)
-    return torch.cat([pos, 0.2 * finger_qd, 10.0 * dof_force, tips, 10.0 * tip_force.reshape(W, 15),
+    tips = torch.cat([tip_q, tip_qd], -1).reshape(W, NUM_FINGERTIPS * TIP_STATE)
+    return torch.cat([pos, 0.2 * finger_qd, 10.0 * dof_force, tips, 10.0 * tip_force.reshape(W, NUM_FINGERTIPS * 3),
                       palm_pos, palm_quat, prev_action], -1)
 
 

@@ -4,11 +4,12 @@ The cameras never depend on the object: eyes `sim.constants.CAMERA_EYES` looking
 `CAMERA_TARGETS` (relative to the table-top centre), a square pinhole image of
 `CloudConfig.resolution` pixels a side with a `CloudConfig.fov_deg` field of view, depth up to
 `CloudConfig.max_depth` along the optical axis, and the crop box `CLOUD_CROP_BOX` (table frame).
-Each pixel's ray takes the nearest hit among the hand's capsules and boxes (analytic), the object's
-visual mesh (`wp.mesh_query_ray` on a BVH, one wp.Mesh per object) and the table top, so the hand
-occludes the object and vice versa. A pixel is valid when its hit is on the hand or the object,
-inside the crop box and within the depth range; table hits and misses are not. One thread per image
-row casts only the pixels whose rays can meet a sphere bounding the hand and the object.
+Each pixel's ray takes the nearest hit among the hand's collision shapes (`sim.hand_shapes`:
+capsules and boxes analytic, meshes on a BVH), the object's visual mesh (`wp.mesh_query_ray` on a
+BVH, one wp.Mesh per object) and the table top, so the hand occludes the object and vice versa. A
+pixel is valid when its hit is on the hand or the object, inside the crop box and within the depth
+range; table hits and misses are not. One thread per image row casts only the pixels whose rays can
+meet a sphere bounding the hand and the object.
 
 The cloud is `CloudConfig.points` of the valid pixels drawn uniformly without replacement (a valid
 pixel is repeated only when fewer are valid). A world with no valid pixel at all (everything out of
@@ -28,12 +29,11 @@ import numpy as np
 import torch
 import warp as wp
 
-from newton import GeoType
-
 from sim.constants import (CAMERA_EYES, CAMERA_FOV_DEG, CAMERA_MAX_DEPTH, CAMERA_RESOLUTION, CAMERA_TARGETS,
                            CLOUD_CROP_BOX, POINT_CLOUD_SIZE, TABLE_CENTRE, TABLE_HALF_EXTENTS, TABLE_TOP_Z)
+from sim.hand_shapes import MISS as _MISS
+from sim.hand_shapes import HandShapes, ray_shape
 
-_MISS = 1.0e6
 INVALID = -1
 """Label of a cloud point that is no point (the world had no valid pixel); its xyz is 0."""
 _OVERSAMPLE = 2
@@ -102,56 +102,6 @@ def _look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
     right = np.cross(fwd, ref)
     right /= np.linalg.norm(right)
     return np.stack([right, np.cross(right, fwd), fwd], axis=1)
-
-
-@wp.func
-def _ray_capsule(o: wp.vec3, d: wp.vec3, r: float, h: float) -> float:
-    """Nearest t > 0 of the ray o + t d (local frame, |d| = 1) on a capsule along z (radius r, half height h)."""
-    best = float(_MISS)
-    a = d[0] * d[0] + d[1] * d[1]
-    if a > 1.0e-12:
-        b = o[0] * d[0] + o[1] * d[1]
-        c = o[0] * o[0] + o[1] * o[1] - r * r
-        disc = b * b - a * c
-        if disc >= 0.0:
-            t = (-b - wp.sqrt(disc)) / a
-            z = o[2] + t * d[2]
-            if t > 0.0 and wp.abs(z) <= h:
-                best = t
-    for s in range(2):
-        cz = h
-        if s == 1:
-            cz = -h
-        oc = o - wp.vec3(0.0, 0.0, cz)
-        b = wp.dot(oc, d)
-        c = wp.dot(oc, oc) - r * r
-        disc = b * b - c
-        if disc >= 0.0:
-            t = -b - wp.sqrt(disc)
-            if t > 0.0 and t < best:
-                best = t
-    return best
-
-
-@wp.func
-def _ray_box(o: wp.vec3, d: wp.vec3, he: wp.vec3) -> float:
-    """Nearest t > 0 of the ray on an axis-aligned box of half extents he (local frame)."""
-    tmin = float(-_MISS)
-    tmax = float(_MISS)
-    for i in range(3):
-        if wp.abs(d[i]) < 1.0e-12:
-            if wp.abs(o[i]) > he[i]:
-                return float(_MISS)
-        else:
-            t1 = (-he[i] - o[i]) / d[i]
-            t2 = (he[i] - o[i]) / d[i]
-            tmin = wp.max(tmin, wp.min(t1, t2))
-            tmax = wp.min(tmax, wp.max(t1, t2))
-    if tmax < tmin or tmax <= 0.0:
-        return float(_MISS)
-    if tmin > 0.0:
-        return tmin
-    return float(_MISS)
 
 
 @wp.func
@@ -267,7 +217,7 @@ def _span(a: float, z: float, r: float, tan_half: float, res: int, flip: float) 
 def _trace(eye: wp.vec3, d: wp.vec3, w: int, obj_xf: wp.transform, mesh: wp.uint64,
            inv_xform: wp.array(dtype=wp.transform, ndim=2), centre_ws: wp.array(dtype=wp.vec3, ndim=2),
            shape_radius: wp.array(dtype=float), shape_kind: wp.array(dtype=int), shape_size: wp.array(dtype=wp.vec3),
-           table_half: wp.vec2) -> tuple[wp.vec3, int]:
+           shape_mesh: wp.array(dtype=wp.uint64), table_half: wp.vec2) -> tuple[wp.vec3, int]:
     """Nearest hit of the ray eye + t d (|d| = 1) among table top, hand shapes and object mesh: the point
     and its label (0 hand, 1 object, -1 table or nothing)."""
     best = float(_MISS)
@@ -285,12 +235,7 @@ def _trace(eye: wp.vec3, d: wp.vec3, w: int, obj_xf: wp.transform, mesh: wp.uint
         inv = inv_xform[w, s]
         lo = wp.transform_point(inv, eye)
         ld = wp.transform_vector(inv, d)
-        sz = shape_size[s]
-        t = float(_MISS)
-        if shape_kind[s] == 0:
-            t = _ray_capsule(lo, ld, sz[0], sz[1])
-        else:
-            t = _ray_box(lo, ld, sz)
+        t = ray_shape(shape_kind[s], shape_size[s], shape_mesh[s], lo, ld, best)
         if t < best:
             best = t
             label = 0
@@ -306,8 +251,9 @@ def _trace(eye: wp.vec3, d: wp.vec3, w: int, obj_xf: wp.transform, mesh: wp.uint
 def _cast(mode: int, seed: int, quota: float, body_q: wp.array(dtype=wp.transform), bodies_per_world: int,
           object_body: int, inv_xform: wp.array(dtype=wp.transform, ndim=2), centre_ws: wp.array(dtype=wp.vec3, ndim=2),
           bound: wp.array(dtype=wp.vec4), shape_radius: wp.array(dtype=float), shape_kind: wp.array(dtype=int),
-          shape_size: wp.array(dtype=wp.vec3), world_object: wp.array(dtype=wp.int32), mesh_ids: wp.array(dtype=wp.uint64),
-          eyes: wp.array(dtype=wp.vec3), cam_frames: wp.array(dtype=wp.mat33), tan_half: float, res: int,
+          shape_size: wp.array(dtype=wp.vec3), shape_mesh: wp.array(dtype=wp.uint64), world_object: wp.array(dtype=wp.int32),
+          mesh_ids: wp.array(dtype=wp.uint64), eyes: wp.array(dtype=wp.vec3), cam_frames: wp.array(dtype=wp.mat33),
+          tan_half: float, res: int,
           max_depth: float, crop_lo: wp.vec3, crop_hi: wp.vec3, table_half: wp.vec2,
           count: wp.array(dtype=wp.int32),
           # outputs
@@ -341,7 +287,7 @@ def _cast(mode: int, seed: int, quota: float, body_q: wp.array(dtype=wp.transfor
         if key < wp.int64(0):
             continue
         p, label = _trace(eye, d, w, obj_xf, mesh, inv_xform, centre_ws, shape_radius, shape_kind, shape_size,
-                          table_half)
+                          shape_mesh, table_half)
         _offer(mode, w, key, p, _keep(p, label, eye, fwd, crop_lo, crop_hi, max_depth), count, kept, points,
                labels, keys)
 
@@ -392,21 +338,10 @@ class SceneCloud:
         self.device = torch.device(wp.device_to_torch(m.device))
         body = m.shape_body.numpy()[:scene.shapes_per_world]
         hand = np.flatnonzero((body >= 0) & (body < scene.object_body))
-        types = m.shape_type.numpy()[hand]
-        scale = m.shape_scale.numpy()[hand]
-        bad = [int(t) for t in types if t not in (int(GeoType.CAPSULE), int(GeoType.BOX))]
-        if bad:
-            raise ValueError(f"point clouds support capsule and box hand shapes only; got shape types {bad}")
-        kinds = np.array([0 if t == int(GeoType.CAPSULE) else 1 for t in types], np.int32)
-        radius = np.where(kinds == 0, scale[:, 0] + scale[:, 1], np.linalg.norm(scale[:, :3], axis=1))
+        self.hand_shapes = HandShapes.from_model(m, list(hand), self.wp_device)
         cams = self.cameras
         W, N, K = num_worlds, self.cfg.points, 2 * _OVERSAMPLE * self.cfg.points
         with wp.ScopedDevice(self.wp_device):
-            self.shape_body = wp.array(body[hand], dtype=int)
-            self.shape_xform = wp.array(m.shape_transform.numpy()[hand], dtype=wp.transform)
-            self.shape_kind = wp.array(kinds, dtype=int)
-            self.shape_size = wp.array(scale.astype(np.float32), dtype=wp.vec3)
-            self.shape_radius = wp.array(radius.astype(np.float32), dtype=float)
             self.inv_xform = wp.zeros((W, len(hand)), dtype=wp.transform)
             self.centre = wp.zeros((W, len(hand)), dtype=wp.vec3)
             self.bound = wp.zeros(W, dtype=wp.vec4)
@@ -468,15 +403,15 @@ class SceneCloud:
             return
         sc = self.scene
         wp.launch(_frames, dim=self.num_worlds,
-                  inputs=[state.body_q, sc.bodies_per_world, sc.object_body, self.shape_body, self.shape_xform,
-                          self.shape_radius, b["world_object"], self.object_radius],
+                  inputs=[state.body_q, sc.bodies_per_world, sc.object_body, self.hand_shapes.body,
+                          self.hand_shapes.xform, self.hand_shapes.radius, b["world_object"], self.object_radius],
                   outputs=[self.inv_xform, self.centre, self.bound])
         hx, hy, _ = TABLE_HALF_EXTENTS
         for mode in (0, 1):
             wp.launch(_cast, dim=(self.num_worlds, C, res),
                       inputs=[mode, seed, quota, state.body_q, sc.bodies_per_world, sc.object_body, self.inv_xform,
-                              self.centre, self.bound, self.shape_radius, self.shape_kind, self.shape_size,
-                              b["world_object"], self.mesh_table, self.eyes, self.cam_frames, cams.tan_half, res,
+                              self.centre, self.bound, self.hand_shapes.radius, self.hand_shapes.kind,
+                              self.hand_shapes.size, self.hand_shapes.mesh, b["world_object"], self.mesh_table, self.eyes, self.cam_frames, cams.tan_half, res,
                               cams.max_depth, lo, hi, wp.vec2(hx, hy), b["count"]], outputs=outs)
 
     def compute(self, state, world_object: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

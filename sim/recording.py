@@ -6,8 +6,11 @@ import numpy as np
 
 from newton import GeoType
 
+from sim.hand_shapes import shape_triangles
+
 _TYPES = {int(GeoType.CAPSULE): "capsule", int(GeoType.BOX): "box", int(GeoType.SPHERE): "sphere",
-          int(GeoType.CONVEX_MESH): "mesh", int(GeoType.MESH): "mesh"}
+          int(GeoType.CONVEX_MESH): "mesh", int(GeoType.MESH): "mesh", int(GeoType.CYLINDER): "mesh",
+          int(GeoType.ELLIPSOID): "mesh"}
 
 
 def describe_bodies(env, world: int) -> list[dict]:
@@ -33,7 +36,11 @@ def describe_bodies(env, world: int) -> list[dict]:
                 kind = _TYPES.get(int(types[s]))
                 if kind is None or flags[s] == 0:
                     continue
-                size = {"capsule": scale[s][:2], "box": scale[s], "sphere": scale[s][:1]}.get(kind, scale[s])
-                shapes.append({"type": kind, "size": [float(x) for x in size], "xform": [float(x) for x in xf[s]]})
+                size = {"capsule": scale[s][:2], "box": scale[s], "sphere": scale[s][:1]}.get(kind, np.ones(3))
+                shape = {"type": kind, "size": [float(x) for x in size], "xform": [float(x) for x in xf[s]]}
+                if kind == "mesh":        # an MJCF hand's meshes, cylinders, ellipsoids, in the shape frame
+                    v, f = shape_triangles(int(types[s]), scale[s].astype(np.float64), m.shape_source[s])
+                    shape.update(vertices=v.tolist(), faces=np.asarray(f).tolist())
+                shapes.append(shape)
         out.append({"body": sc.body_names[b], "shapes": shapes})
     return out

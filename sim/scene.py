@@ -12,7 +12,8 @@ from newton import ModelBuilder
 from newton.solvers import SolverMuJoCo
 
 from sim.constants import HAND_ROOT_HEIGHT, TABLE_HALF_EXTENTS, TABLE_TOP_Z
-from sim.hand import HAND_DENSITY, PALM_POINT, DriveConfig, HandLayout, MJCFHand, build_hand, build_mjcf_hand
+from sim.hand import HAND_DENSITY, PALM_POINT, DriveConfig, HandLayout, build_hand
+from sim.hand_mjcf import HandConfig, build_mjcf_hand
 from sim.objects import ObjectAsset, ObjectSet
 
 
@@ -34,6 +35,8 @@ class ContactConfig:
 
 HAND_ROOT_POSITION = (-PALM_POINT[0], 0.0, TABLE_TOP_Z + HAND_ROOT_HEIGHT)
 """Initial wrist position: the palm centre above the table centre, HAND_ROOT_HEIGHT above the top."""
+PALM_START = (0.0, 0.0, TABLE_TOP_Z + HAND_ROOT_HEIGHT + PALM_POINT[2])
+"""Initial palm-centre point of every hand (the built-in one's: HAND_ROOT_POSITION + PALM_POINT)."""
 
 
 @dataclass
@@ -46,6 +49,7 @@ class Scene:
     object_body: int
     """Object body index within a world (the last body)."""
     body_names: list[str]
+    """Body names of one world: the hand's (an MJCF hand's own short names), the object."""
     shapes_per_world: int
 
 
@@ -61,9 +65,9 @@ def _variant(obj: ObjectAsset, cfg: ModelBuilder.ShapeConfig, condim: int) -> Mo
 
 
 def build_scene(objects: ObjectSet, num_worlds: int, drive: DriveConfig, contact: ContactConfig, device,
-                hand: MJCFHand | None = None) -> Scene:
+                hand: HandConfig = HandConfig()) -> Scene:
     """Finalize the model for `num_worlds` worlds on `device`; every world starts with object 0.
-    `hand` replaces the built-in hand by a user MJCF hand."""
+    `hand` selects the built-in hand or a user MJCF hand (its palm centre starts at PALM_START)."""
     proto = ModelBuilder()
     SolverMuJoCo.register_custom_attributes(proto)
     hand_cfg = ModelBuilder.ShapeConfig(mu=drive.friction, mu_torsional=contact.torsional_friction,
@@ -71,7 +75,8 @@ def build_scene(objects: ObjectSet, num_worlds: int, drive: DriveConfig, contact
     obj_cfg = ModelBuilder.ShapeConfig(mu=contact.object_friction, mu_torsional=contact.torsional_friction,
                                        collision_group=1, margin=contact.margin, gap=contact.gap)
     root = wp.transform(HAND_ROOT_POSITION, wp.quat_identity())
-    layout = build_hand(proto, root, drive, hand_cfg) if hand is None else build_mjcf_hand(proto, hand, root, drive, hand_cfg)
+    layout = (build_hand(proto, root, drive, hand_cfg) if hand.builtin
+              else build_mjcf_hand(proto, hand, PALM_START, drive, hand_cfg))
     hx, hy, hz = TABLE_HALF_EXTENTS
     proto.add_shape_box(-1, xform=wp.transform((0.0, 0.0, TABLE_TOP_Z - hz), wp.quat_identity()), hx=hx, hy=hy, hz=hz,
                         cfg=ModelBuilder.ShapeConfig(mu=contact.object_friction, collision_group=1, gap=contact.gap),
@@ -85,5 +90,6 @@ def build_scene(objects: ObjectSet, num_worlds: int, drive: DriveConfig, contact
     scene.add_ground_plane()
     model = scene.finalize(device=device)
     return Scene(model=model, hand=layout, bodies_per_world=proto.body_count, coords_per_world=proto.joint_coord_count,
-                 dofs_per_world=proto.joint_dof_count, object_body=obj, body_names=list(proto.body_label),
+                 dofs_per_world=proto.joint_dof_count, object_body=obj,
+                 body_names=layout.body_names + list(proto.body_label[len(layout.body_names):]),
                  shapes_per_world=proto.shape_count)

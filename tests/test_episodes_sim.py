@@ -8,6 +8,7 @@ from artifacts.episodes import OBJECT_BODY, Episode, read_episode, write_episode
 from dashboard.replay_tab import shape_mesh
 from sim.constants import TABLE_CENTRE
 from sim.env import EnvConfig, GraspEnv
+from sim.layout import NUM_ACTIONS
 from sim.objects import ObjectSet, TaskTable
 
 
@@ -19,7 +20,7 @@ def test_recorded_sim_episode_round_trips_with_consistent_frames(tmp_path):
     bodies = env.describe_bodies(0)
     q, cloud, label = [], [], []
     for _ in range(8):
-        obs, _, _, _ = env.step(torch.zeros(1, 24))
+        obs, _, _, _ = env.step(torch.zeros(1, NUM_ACTIONS))
         q.append(env.body_poses(0))
         cloud.append(obs["point_cloud"][0].numpy().astype(np.float16))
         label.append(obs["point_label"][0].numpy().astype(np.int8))

@@ -11,6 +11,7 @@ import trimesh
 
 from sim.constants import GOAL_HEIGHT, TABLE_TOP_Z
 from sim.env import EnvConfig, GraspEnv
+from sim.layout import NUM_ACTIONS, OBJECT_POS, OBJECT_QUAT, ROOT_Z
 from sim.meshes import MeshError, validate_mesh
 from sim.objects import ObjectSet, TaskTable
 
@@ -34,7 +35,7 @@ def test_objects_dropped_on_the_table_come_to_rest_in_every_world():
     env = _env(objs, dropped)
     env.reset(task_ids=torch.arange(3))
     for _ in range(45):
-        env.step(torch.full((3, 24), -1.0))
+        env.step(torch.full((3, NUM_ACTIONS), -1.0))
     z = env.body_q[:, -1, 2].numpy() - TABLE_TOP_Z
     np.testing.assert_allclose(z, up.rest_z, atol=3e-3)           # on the table, not through it
     assert np.abs(env.body_qd[:, -1].numpy()).max() < 0.05          # at rest
@@ -45,7 +46,7 @@ def test_resetting_one_world_leaves_the_others_bit_identical():
     objs = _objects()
     tasks = TaskTable.upright(objs)
     gen = torch.Generator().manual_seed(1)
-    actions = [torch.rand(3, 24, generator=gen) * 2 - 1 for _ in range(12)]
+    actions = [torch.rand(3, NUM_ACTIONS, generator=gen) * 2 - 1 for _ in range(12)]
     runs = []
     for reset in (False, True):
         env = _env(objs, tasks)
@@ -71,13 +72,13 @@ def test_reward_terms_equal_a_hand_computation():
     env.reset(task_ids=torch.tensor([0, 0]))
     # world 0: the object held near the goal with the hand around it; world 1: object on the table.
     q = env.joint_q.clone()
-    q[0, 2] = GOAL_HEIGHT - 0.02 - 0.2 + 0.02      # root z: palm point ~2 cm from the object
-    q[0, -7:-4] = torch.tensor([0.01, -0.02, TABLE_TOP_Z + GOAL_HEIGHT - 0.03])
-    q[0, -4:] = torch.tensor([0.0, 0.0, math.sin(0.2), math.cos(0.2)])
+    q[0, ROOT_Z] = GOAL_HEIGHT - 0.02 - 0.2 + 0.02      # root z: palm point ~2 cm from the object
+    q[0, OBJECT_POS] = torch.tensor([0.01, -0.02, TABLE_TOP_Z + GOAL_HEIGHT - 0.03])
+    q[0, OBJECT_QUAT] = torch.tensor([0.0, 0.0, math.sin(0.2), math.cos(0.2)])
     env.joint_q.copy_(q)
     newton.eval_fk(env.model, env.states[0].joint_q, env.states[0].joint_qd, env.states[0])
-    a = torch.zeros(2, 24)
-    a[:, 2] = torch.tensor([0.5, -0.25])
+    a = torch.zeros(2, NUM_ACTIONS)
+    a[:, ROOT_Z] = torch.tensor([0.5, -0.25])
     terms = env.compute_reward_terms(a)
 
     bq = env.body_q.numpy().astype(np.float64)
@@ -94,7 +95,7 @@ def test_reward_terms_equal_a_hand_computation():
         d_goal = np.linalg.norm(goal - obj)
         gate = float(d_fing <= 0.6 and d_palm <= 0.12)
         z = obj[2] - TABLE_TOP_Z
-        lift = 0.2 if z >= 0.2 else (0.1 + 0.1 * a[w, 2].item() if z >= objs_rest_z(objs, 0) + 0.03 else 0.0)
+        lift = 0.2 if z >= 0.2 else (0.1 + 0.1 * a[w, ROOT_Z].item() if z >= objs_rest_z(objs, 0) + 0.03 else 0.0)
         expect = {"reach_palm": -min(d_palm, 0.5), "reach_fingers": -min(d_fing, 3.0), "lift": gate * lift,
                   "move": gate * (0.9 - 2 * d_goal), "bonus": gate * (d_goal <= 0.05) / (1 + 10 * d_goal)}
         for k, v in expect.items():
@@ -133,11 +134,11 @@ def test_nonfinite_world_is_reset_and_counted_without_touching_the_others():
     env.reset()
     assert (env.task_id == 1).all()                         # tasks drawn by the weights
     for _ in range(3):
-        env.step(torch.zeros(3, 24))
+        env.step(torch.zeros(3, NUM_ACTIONS))
     env.joint_qd[1, 7] = float("nan")                       # world 1 blows up
     step = env._simulate
     env._simulate = lambda: (step(), env.tip_force[1].fill_(float("nan")))   # and so does its contact sensor
-    obs, reward, done, info = env.step(torch.zeros(3, 24))
+    obs, reward, done, info = env.step(torch.zeros(3, NUM_ACTIONS))
     assert int(info["nonfinite_resets"]) == 1 and done.tolist() == [False, True, False]
     assert torch.isfinite(env.joint_q).all() and torch.isfinite(reward).all()
     assert all(torch.isfinite(v.float()).all() for v in obs.values())    # no NaN reaches a policy's input
@@ -180,7 +181,7 @@ def test_staggered_starts_time_out_in_batches_every_stagger_period_steps():
     assert len(set(env.progress.tolist())) > 1 and all(p % 4 == 0 for p in env.progress.tolist())
     timed_out_at, count = [], 0
     for t in range(1, 13):
-        _, _, done, info = env.step(torch.zeros(6, 24))
+        _, _, done, info = env.step(torch.zeros(6, NUM_ACTIONS))
         if info["time_outs"].any():
             timed_out_at.append(t)
         count += int(info["time_outs"].sum())
@@ -202,7 +203,7 @@ def test_timeouts_swap_objects_only_when_the_tasks_hold_several(n_objects, swaps
     notify = env.solver.notify_model_changed
     env.solver.notify_model_changed = lambda flags: (calls.append(flags), notify(flags))
     for _ in range(4):
-        env.step(torch.full((3, 24), 0.5))
+        env.step(torch.full((3, NUM_ACTIONS), 0.5))
     assert bool(calls) == swaps
     same = env.task_id == torch.arange(3)      # worlds that drew their first task again start as then
     assert torch.allclose(env.joint_q[same], start[same], atol=1e-6)
@@ -214,7 +215,7 @@ def test_contact_overflow_is_the_share_of_world_substeps_that_dropped_constraint
     objs = _objects()
     env = _env(objs, TaskTable.upright(objs), njmax=12)   # 12 rows: too few for a box or a cylinder on the table
     env.reset(task_ids=torch.arange(3))
-    shares = [float(env.step(torch.full((3, 24), -1.0))[3]["contact_overflow"]) for _ in range(3)]
+    shares = [float(env.step(torch.full((3, NUM_ACTIONS), -1.0))[3]["contact_overflow"]) for _ in range(3)]
     assert all(0.0 < s <= 1.0 for s in shares)
     n = 3 * env.cfg.substeps
     assert all(abs(s * n - round(s * n)) < 1e-4 for s in shares)   # a count of worlds x substeps

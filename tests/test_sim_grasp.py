@@ -9,22 +9,23 @@ import trimesh
 from sim.constants import TABLE_TOP_Z
 from sim.env import EnvConfig, GraspEnv
 from sim.hand import POWER_GRASP_DEG
+from sim.layout import FINGER_ACTIONS, FINGERS, NUM_ACTIONS, ROOT_Z, THUMB
 from sim.objects import ObjectSet, TaskTable
 
 
 def _script(step: int, open_a: torch.Tensor, closed_a: torch.Tensor, close: bool) -> torch.Tensor:
     """Descend 11 cm in 40 steps, close the thumb (40-60) then the fingers (45-70), lift at 2.5 mm/step."""
-    a = torch.zeros(24)
-    w = torch.zeros(18)
+    a = torch.zeros(NUM_ACTIONS)
+    w = torch.zeros(FINGER_ACTIONS)
     if step < 40:
-        a[2] = -0.11 / 40 / 0.01
+        a[ROOT_Z] = -0.11 / 40 / 0.01
     elif step < 80:
         w[:] = min(1.0, max(0.0, (step - 45) / 25))
-        w[-5:] = min(1.0, (step - 40) / 20)
+        w[THUMB] = min(1.0, (step - 40) / 20)
     else:
-        a[2] = 0.25
+        a[ROOT_Z] = 0.25
         w[:] = 1.0
-    a[6:] = open_a + (closed_a - open_a) * w if close else open_a
+    a[FINGERS] = open_a + (closed_a - open_a) * w if close else open_a
     return a
 
 
