@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import dataclasses
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from artifacts.store import Artifact
 from sim.constants import CAMERA_RESOLUTION
 from sim.env import EnvConfig, GraspEnv
+from sim.hand_mjcf import HandConfig
 from sim.objects import ObjectSet, TaskTable
 from sim.pointcloud import CloudConfig
 from stages.unidexgrasp.tasks import object_set
@@ -27,6 +29,8 @@ class EnvParams:
     """Control steps per episode (paper: 200)."""
     cloud_resolution: int = CAMERA_RESOLUTION
     """Pixels per side of each fixed camera's image when the stage renders point clouds (paper: 256)."""
+    hand: HandConfig = field(default_factory=HandConfig)
+    """The hand (default: the built-in one); a pipeline's top-level `[env.hand]` sets every stage's."""
 
     def __post_init__(self):
         if self.num_worlds < 1:
@@ -45,5 +49,25 @@ def make_env(dataset: Artifact, tasks: TaskTable, params: EnvParams, device: str
     cfg = EnvConfig(num_worlds=num_worlds or params.num_worlds, device=device, point_cloud=point_cloud,
                     episode_length=params.episode_length, substeps=params.substeps,
                     solver_iterations=params.solver_iterations, seed=seed,
-                    stagger_first_episode=stagger, cloud=CloudConfig(resolution=params.cloud_resolution))
+                    stagger_first_episode=stagger, cloud=CloudConfig(resolution=params.cloud_resolution),
+                    hand=params.hand)
     return GraspEnv(cfg, subset, tasks)
+
+
+@dataclass
+class SharedEnvParams:
+    """What every grasp env of a pipeline shares: the config's top-level `[env]` table."""
+
+    hand: HandConfig = field(default_factory=HandConfig)
+    """The hand of every stage whose own `env.hand` is left at the built-in default (docs/sim.md)."""
+
+
+def share_env(cfg, shared: SharedEnvParams) -> None:
+    """Give every EnvParams inside the config dataclass `cfg` the shared hand, unless it names its own."""
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if isinstance(v, EnvParams):
+            if v.hand.builtin:
+                v.hand = shared.hand
+        elif dataclasses.is_dataclass(v) and not isinstance(v, SharedEnvParams):
+            share_env(v, shared)

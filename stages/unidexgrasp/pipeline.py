@@ -20,6 +20,7 @@ from stages.unidexgrasp.clustering import ClusteringParams, clustering_stage
 from stages.unidexgrasp.curriculum import CurriculumParams, curriculum_stage
 from stages.unidexgrasp.dataset import DatasetParams, dataset_stage
 from stages.unidexgrasp.distill import DistillParams, distill_stage
+from stages.unidexgrasp.envs import SharedEnvParams, share_env
 from stages.unidexgrasp.evaluation import EvalParams, evaluation_stage
 from stages.unidexgrasp.grasp_ppo import GraspPPOParams, LevelParams, level_stage, specialist_stage
 from stages.unidexgrasp.report import ReportParams, report_stage
@@ -67,6 +68,8 @@ class VisionParams:
 class UniDexConfig:
     """Every stage's params; a preset or a config file overrides what it names."""
 
+    env: SharedEnvParams = field(default_factory=SharedEnvParams)
+    """What every stage's grasp env shares: `[env.hand]` picks the hand (docs/sim.md, "Bring your own hand")."""
     dataset: DatasetParams = field(default_factory=DatasetParams)
     rest_poses: RestPoseParams = field(default_factory=RestPoseParams)
     task_samples: TaskSampleParams = field(default_factory=TaskSampleParams)
@@ -90,6 +93,7 @@ class UniDexConfig:
     def __post_init__(self):
         if any(n < 1 for n in self.level_iterations):
             raise ValueError(f"level_iterations={self.level_iterations}: each level needs >= 1 PPO iteration")
+        share_env(self, self.env)
 
 
 class _Evaluations:

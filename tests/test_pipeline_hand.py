@@ -1,0 +1,41 @@
+"""An MJCF hand chosen for the whole pipeline reaches every grasp env, and its file's bytes are part of
+the cache keys from the first stage that builds an env on."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from artifacts.store import Store
+from workflow.config import load_config
+from workflow.graph import Graph, Pending
+
+TOY = Path(__file__).parent / "data" / "toy_shadow_hand"
+NO_ENV = {"dataset", "rest_poses"}
+"""The smoke DAG's nodes that build no grasp env (and so do not depend on the hand)."""
+
+
+def _keys(store: Path, mapping: Path) -> dict[str, str]:
+    """Node label -> key of the smoke DAG with the hand of `mapping`, as far as an empty store expands."""
+    loaded = load_config("smoke", [f"env.hand.mapping='{mapping}'"])
+    g = Graph(Store(store), status_only=True, out=lambda s: None)
+    try:
+        loaded.build(loaded.cfg, g)
+    except Pending:
+        pass
+    return {n.name: n.key for n in g.nodes}
+
+
+def test_one_changed_byte_of_the_mjcf_file_changes_the_keys_of_every_env_stage(tmp_path):
+    """Keys of the stages without an env stay; every stage from task_samples on gets a new key."""
+    hand = tmp_path / "hand"
+    shutil.copytree(TOY, hand)
+    cfg = load_config("smoke", [f"env.hand.mapping='{hand / 'mapping.toml'}'"]).cfg
+    assert cfg.state_ppo.env.hand.mapping and cfg.evaluation.env.hand is cfg.env.hand   # shared by every env
+    before = _keys(tmp_path / "store", hand / "mapping.toml")
+    xml = hand / "hand.xml"
+    text = xml.read_text()
+    xml.write_text(text.replace('range="-0.5 0.2"', 'range="-0.5 0.3"', 1))
+    after = _keys(tmp_path / "store", hand / "mapping.toml")
+    assert set(before) == set(after) and {"task_samples", "eval_tasks.train"} <= set(before)
+    assert all((before[n] == after[n]) == (n in NO_ENV) for n in before), {n: before[n] == after[n] for n in before}
