@@ -1,15 +1,20 @@
 """Can this hand lift a dataset's objects at all? A scripted top-down power grasp on each object.
 
     python scripts/probe_scripted_grasp.py DATASET_DIR REST_POSES_DIR [--objects 40] [--split train] [--substeps 4] [--device cuda]
+        [--hand MAPPING_OR_TOML [--mjcf HAND.xml]]
 
 Each world holds one object in its most frequent rest pose (yaw 0). The script servoes the palm
 point over the object centre and down to `--above` metres over it (steps 0-50), closes the thumb
-then the fingers to sim.hand.POWER_GRASP_DEG (50-80) and lifts at half the root speed (80-199).
+then the fingers to the hand's power grasp (50-80) and lifts at half the root speed (80-199). The
+hand is the built-in one (power grasp sim.hand.POWER_GRASP_DEG) or, with `--hand`, an MJCF hand
+given by a shipped mapping name or a mapping TOML (its `grasp_pose_deg`; docs/sim.md).
+
 Prints success (the env's own test: object centre within 5 cm of the goal) and the object's peak
 rise by category and by mass, and each world's peak constraint rows (the solver's nefc before the
 njmax cut, read after each control step's last substep), naming the objects that ask for more than
 --njmax. A success rate far from 0 says a policy can learn these grasps with this hand and these
-gains; objects the script cannot lift bound what RL has to discover.
+gains; objects the script cannot lift bound what RL has to discover. Run it on a new hand before
+training with it.
 """
 
 from __future__ import annotations
@@ -23,7 +28,8 @@ import numpy as np
 import torch
 
 from sim.env import EnvConfig, GraspEnv
-from sim.hand import POWER_GRASP_DEG
+from sim.hand_mjcf import HandConfig
+from sim.layout import FINGER_ACTIONS, FINGERS, NUM_ACTIONS, ROOT_LINEAR, ROOT_Z, THUMB
 from sim.objects import ObjectSet, TaskTable, load_object_set
 
 
@@ -41,18 +47,18 @@ def most_frequent_poses(r: dict, objects: list[int]) -> tuple[np.ndarray, np.nda
 def scripted_action(env: GraspEnv, kp: dict, t: int, open_a: torch.Tensor, closed_a: torch.Tensor,
                     above: float) -> torch.Tensor:
     """Step t's action from the current keypoints `kp` (GraspEnv.keypoints())."""
-    a = torch.zeros(env.num_worlds, 24, device=env.device)
+    a = torch.zeros(env.num_worlds, NUM_ACTIONS, device=env.device)
     step = env.cfg.root_step
     if t < 50:
         err = kp["obj_pos"] - kp["palm_pos"]
         err[:, 2] += above
-        a[:, :3] = (err / step).clamp(-1, 1)
+        a[:, ROOT_LINEAR] = (err / step).clamp(-1, 1)
     elif t >= 80:
-        a[:, 2] = 0.5
-    w = torch.zeros(18, device=env.device)
+        a[:, ROOT_Z] = 0.5
+    w = torch.zeros(FINGER_ACTIONS, device=env.device)
     w[:] = min(1.0, max(0.0, (t - 55) / 25))
-    w[-5:] = min(1.0, max(0.0, (t - 50) / 20))
-    a[:, 6:] = open_a + (closed_a - open_a) * w
+    w[THUMB] = min(1.0, max(0.0, (t - 50) / 20))
+    a[:, FINGERS] = open_a + (closed_a - open_a) * w
     return a
 
 
@@ -65,8 +71,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--above", type=float, default=0.02, help="palm point target height over the object centre [m]")
     p.add_argument("--njmax", type=int, default=EnvConfig.njmax, help="constraint rows per world")
     p.add_argument("--substeps", type=int, default=EnvConfig.substeps, help="physics substeps per 1/60 s control step")
+    p.add_argument("--hand", default="", help="MJCF hand: a shipped mapping name or a mapping TOML (default: built-in)")
+    p.add_argument("--mjcf", default="", help="the MJCF hand file (default: the mapping's own `mjcf`)")
     p.add_argument("--device", default=None)
     a = p.parse_args(argv)
+    try:
+        hand = HandConfig(mapping=a.hand, mjcf=a.mjcf)
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
     meta = json.loads((a.dataset / "objects.json").read_text())
     with np.load(a.rest_poses / "rest_poses.npz") as f:
         rest = {k: f[k] for k in f.files}
@@ -76,9 +88,12 @@ def main(argv: list[str] | None = None) -> None:
     subset = ObjectSet([objs.objects[i] for i in chosen])
     quat, z = most_frequent_poses(rest, chosen)
     tasks = TaskTable(np.arange(len(chosen)), quat, z, np.zeros(len(chosen)))
-    env = GraspEnv(EnvConfig(num_worlds=len(chosen), device=a.device, njmax=a.njmax, substeps=a.substeps), subset, tasks)
+    env = GraspEnv(EnvConfig(num_worlds=len(chosen), device=a.device, njmax=a.njmax, substeps=a.substeps, hand=hand),
+                   subset, tasks)
     env.reset(task_ids=torch.arange(len(chosen), device=env.device))
-    open_a, closed_a = env.finger_actions({}), env.finger_actions(POWER_GRASP_DEG)
+    if not env.scene.hand.grasp_pose_deg:
+        raise SystemExit(f"error: hand mapping {a.hand}: no grasp_pose_deg (the power grasp to close to); add one")
+    open_a, closed_a = env.finger_actions({}), env.finger_actions(env.scene.hand.grasp_pose_deg)
     peak = torch.full((len(chosen),), -1.0, device=env.device)
     overflow, kp = 0, env.keypoints()
     rows = np.zeros(len(chosen), dtype=int)      # peak constraint rows each world asked for (last substeps)

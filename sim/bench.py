@@ -1,5 +1,5 @@
 """Throughput benchmark of GraspEnv: `python -m sim.bench --worlds 1024 4096 16384 --steps 200 [--point-cloud]
-[--cloud-resolution 256]`.
+[--cloud-resolution 256] [--hand MAPPING_OR_TOML [--mjcf HAND.xml]]`.
 
 Prints one row per world count: env steps/s state-only (and with point clouds), and the ms per
 control step split into physics (collision + solver substeps), observations + reward + resets, and
@@ -8,13 +8,16 @@ SensorCamera renders the same 5 views per world, then back-projection and sampli
 With --peer mjwarp it also times the bare engine: MuJoCo Warp's own step on the model and data
 SolverMuJoCo built, holding the contacts of the env's last step, `substeps` times per control step
 in a CUDA graph, and prints the env's throughput as a share of that (what Newton's collision and
-state conversion plus the env cost over raw MJWarp physics).
+state conversion plus the env cost over raw MJWarp physics). With --hand (an MJCF hand: a shipped
+mapping name or a mapping TOML, as `env.hand.mapping`) each world count gets a row for the built-in
+hand and one for that hand.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -22,6 +25,8 @@ import trimesh
 import warp as wp
 
 from sim.env import EnvConfig, GraspEnv, _on_env_stream
+from sim.hand_mjcf import HandConfig
+from sim.layout import NUM_ACTIONS
 from sim.objects import ObjectSet, TaskTable
 from sim.pointcloud import CloudConfig, SceneCloud
 
@@ -84,7 +89,7 @@ def run(worlds: int, steps: int, point_cloud: bool, camera: bool, device: str | 
     env = GraspEnv(EnvConfig(num_worlds=worlds, device=device, point_cloud=point_cloud, **env_kw), objs, tasks)
     cloud, env._cloud = env._cloud, None
     gen = torch.Generator(device=env.device).manual_seed(0)
-    actions = [torch.rand(worlds, 24, device=env.device, generator=gen) * 2 - 1 for _ in range(16)]
+    actions = [torch.rand(worlds, NUM_ACTIONS, device=env.device, generator=gen) * 2 - 1 for _ in range(16)]
     k = iter(range(10**9))
     step = lambda: env.step(actions[next(k) % 16])
     for _ in range(5):
@@ -130,20 +135,32 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--peer", choices=["mjwarp"], default=None,
                    help="also time the bare engine (MuJoCo Warp's step on the same model) and print the ratio")
     p.add_argument("--njmax", type=int, default=EnvConfig.njmax, help="constraint rows per world")
+    p.add_argument("--hand", default="", help="also time this MJCF hand: a shipped mapping name or a mapping TOML")
+    p.add_argument("--mjcf", default="", help="the MJCF hand file (default: the mapping's own `mjcf`)")
     a = p.parse_args(argv)
+    hands = [("built-in", HandConfig())]
+    if a.hand or a.mjcf:
+        try:
+            label = "/".join(Path(a.hand or a.mjcf).with_suffix("").parts[-2:])[-22:]
+            hands.append((label, HandConfig(mapping=a.hand, mjcf=a.mjcf)))
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
     dev = wp.get_device(a.device)
     name = torch.cuda.get_device_name(dev.ordinal) if dev.is_cuda else f"CPU ({dev.name})"
     print(f"device: {name}  warp {wp.__version__}  torch {torch.__version__}  substeps {a.substeps}  "
           f"collide {'once' if a.collide_once else 'every substep'}  njmax {a.njmax}  cloud {a.cloud_resolution}^2 x 5 pixels")
-    head = f"{'worlds':>7} {'state sps':>11} {'cloud sps':>11} {'step ms':>8} {'physics':>8} {'obs+rew':>8} {'cloud ms':>9} {'camera ms':>9} {'mjwarp ms':>9} {'env/mjwarp':>10}"
+    head = (f"{'hand':>22} {'worlds':>7} {'state sps':>11} {'cloud sps':>11} {'step ms':>8} {'physics':>8} {'obs+rew':>8} "
+            f"{'cloud ms':>9} {'camera ms':>9} {'mjwarp ms':>9} {'env/mjwarp':>10}")
     print(head)
     for w in a.worlds:
-        r = run(w, a.steps, a.point_cloud, a.camera, a.device, a.peer, substeps=a.substeps,
-                collide_every_substep=not a.collide_once, njmax=a.njmax, cloud=CloudConfig(resolution=a.cloud_resolution))
-        f = lambda k, fmt: format(r[k], fmt) if k in r else "-"
-        print(f"{w:>7} {f('state_sps', '11.0f')} {f('cloud_sps', '11.0f'):>11} {f('step_ms', '8.2f')} {f('physics_ms', '8.2f')} "
-              f"{f('obs_ms', '8.2f')} {f('cloud_ms', '9.2f'):>9} {f('camera_ms', '9.2f'):>9} {f('peer_ms', '9.2f'):>9} "
-              f"{f('peer_ratio', '10.2f'):>10}", flush=True)
+        for label, hand in hands:
+            r = run(w, a.steps, a.point_cloud, a.camera, a.device, a.peer, substeps=a.substeps,
+                    collide_every_substep=not a.collide_once, njmax=a.njmax,
+                    cloud=CloudConfig(resolution=a.cloud_resolution), hand=hand)
+            f = lambda k, fmt: format(r[k], fmt) if k in r else "-"
+            print(f"{label:>22} {w:>7} {f('state_sps', '11.0f')} {f('cloud_sps', '11.0f'):>11} {f('step_ms', '8.2f')} "
+                  f"{f('physics_ms', '8.2f')} {f('obs_ms', '8.2f')} {f('cloud_ms', '9.2f'):>9} {f('camera_ms', '9.2f'):>9} "
+                  f"{f('peer_ms', '9.2f'):>9} {f('peer_ratio', '10.2f'):>10}", flush=True)
 
 
 if __name__ == "__main__":
