@@ -144,8 +144,8 @@ def load_mapping(spec: str) -> tuple[HandMapping, Path | None]:
 def _expand(path: str, where: str) -> Path:
     p = os.path.expandvars(os.path.expanduser(path))
     if "$" in p:
-        var = p[p.index("$"):].split("/")[0]
-        raise HandError(f"{where}: {var} in {path!r} is not set; export {var}, or set env.hand.mjcf to the file")
+        var = p[p.index("$"):].split("/")[0].strip("${}")
+        raise HandError(f"{where}: ${var} in {path!r} is not set; export {var}, or set env.hand.mjcf to the file")
     return Path(p)
 
 
