@@ -21,6 +21,7 @@ from sim.hand import DriveConfig
 from sim.hand_mjcf import HandConfig, HandError
 from sim.layout import FINGERS, NUM_ACTIONS, ROOT, ROOT_Z
 from sim.objects import ObjectSet, TaskTable
+from sim.observations import ROBOT_DIM
 from sim.pointcloud import CloudConfig
 
 TOY = Path(__file__).parent / "data" / "toy_shadow_hand"
@@ -56,7 +57,7 @@ def test_toy_mjcf_hand_couples_holds_touches_and_is_seen():
                     cloud=CloudConfig(resolution=96, points=2048))
     env = GraspEnv(cfg, objs, TaskTable.upright(objs))
     env.reset()
-    assert env.num_actions == NUM_ACTIONS and env._observe()["robot"].shape == (2, 177)   # 18 + 4 coupled DoFs
+    assert env.num_actions == NUM_ACTIONS and env._observe()["robot"].shape == (2, ROBOT_DIM)   # 18 + 4 coupled
     a = torch.zeros(2, NUM_ACTIONS)
     a[0, FINGERS] = env.finger_actions({f"{f}J3": 20 for f in ("FF", "MF", "RF", "LF")}
                                        | {f"{f}J2": 40 for f in ("FF", "MF", "RF", "LF")})
@@ -96,7 +97,7 @@ def test_menagerie_shadow_hand_mapping_builds_palm_down_with_coupled_fingers_and
     assert held == ["rh_WRJ2", "rh_WRJ1"] and all(ke[h.dof_names.index(n)] == DriveConfig().hold_ke for n in held)
     assert [n for i, n in enumerate(h.dof_names) if ke[i] == 0] == [f"rh_{f}J1" for f in ("FF", "MF", "RF", "LF")]
     kp = env.keypoints()
-    assert env._observe()["robot"].shape == (1, 177) and kp["palm_pos"][0, :2].abs().max() < 1e-3
+    assert env._observe()["robot"].shape == (1, ROBOT_DIM) and kp["palm_pos"][0, :2].abs().max() < 1e-3
     tips = kp["tip_pos"][0] - kp["palm_pos"][0]
     assert (tips[:4, 0] > 0.08).all() and tips[4, 1] > 0.05          # fingers along +x, thumb towards +y
     palm_z = env.body_q[0, h.palm_body, 2] - TABLE_TOP_Z
