@@ -134,10 +134,13 @@ def load_mapping(spec: str) -> tuple[HandMapping, Path | None]:
     unknown = sorted(set(data) - set(_MAPPING_FIELDS))
     if unknown:
         raise HandError(f"hand mapping {path}: unknown keys {unknown}; valid: mjcf, {', '.join(_MAPPING_FIELDS)}")
-    try:
-        mapping = HandMapping(**{k: _tuples(v) for k, v in data.items()})
-    except TypeError as e:
-        raise HandError(f"hand mapping {path}: {e}") from None
+    data = {k: _tuples(v) for k, v in data.items()}
+    for k, v in data.items():
+        want = type(getattr(HandMapping(), k))
+        if not isinstance(v, want):
+            kind = {tuple: "a list", str: "a string", dict: "a table"}[want]
+            raise HandError(f"hand mapping {path}: {k} must be {kind}, got {type(v).__name__} {v!r}")
+    mapping = HandMapping(**data)
     return mapping, (path.parent / _expand(str(mjcf), f"hand mapping {path}")) if mjcf else None
 
 
@@ -189,7 +192,8 @@ def _check_names(path: Path, root: ET.Element, m: HandMapping) -> None:
     if len(tops) != 1:
         raise HandError(f"MJCF hand {path}: the <worldbody> must hold one root body (the hand), found {len(tops)}")
     bodies = {b.get("name"): b for b in root.iter("body")}
-    joints = {j.get("name"): (j, body) for body in root.iter("body") for j in body if j.tag in ("joint", "freejoint")}
+    all_joints = [(j, body) for body in root.iter("body") for j in body if j.tag in ("joint", "freejoint")]
+    joints = {j.get("name"): (j, body) for j, body in all_joints if j.get("name")}
     for kind, names in (("fingertip body", m.fingertips), ("palm body", (m.palm,)), ("root body", (m.root,) if m.root else ())):
         for n in names:
             if n not in bodies:
@@ -199,9 +203,13 @@ def _check_names(path: Path, root: ET.Element, m: HandMapping) -> None:
     for n in (*m.actuated, *m.grasp_pose_deg):
         if n not in joints:
             raise HandError(f"MJCF hand {path}: the mapping names joint {n!r}, which the file lacks{_closest(n, joints)}")
-    for n, (j, body) in joints.items():
-        if body is tops[0]:
-            continue                               # the root body's own joints give way to the env's root
+    for j, body in all_joints:
+        n = j.get("name", f"(unnamed, in body {body.get('name')!r})")
+        if body is tops[0]:                        # the root body's own joints give way to the env's root
+            if n in m.actuated:
+                raise HandError(f"MJCF hand {path}: mapped joint {n!r} belongs to the root body "
+                                f"{body.get('name')!r}, which the env's 6-DoF root moves; map joints below it")
+            continue
         kind = "free" if j.tag == "freejoint" else j.get("type", "hinge")
         if kind in ("ball", "free"):
             raise HandError(f"MJCF hand {path}: joint {n!r} is a {kind} joint ({3 if kind == 'ball' else 6} DoF); "
@@ -209,6 +217,9 @@ def _check_names(path: Path, root: ET.Element, m: HandMapping) -> None:
         if n in m.actuated and sum(c.tag == "joint" for c in body) > 1:
             raise HandError(f"MJCF hand {path}: mapped joint {n!r} shares body {body.get('name')!r} with other joints, "
                             f"which import as one multi-DoF joint; give each mapped joint its own body")
+    unmapped = sorted(set(m.grasp_pose_deg) - set(m.actuated))
+    if unmapped:
+        raise HandError(f"MJCF hand {path}: grasp_pose_deg names {unmapped}, which the mapping does not drive (actuated)")
     dup = sorted({n for n in m.actuated if m.actuated.count(n) > 1})
     if dup:
         raise HandError(f"MJCF hand {path}: the mapping drives joint(s) {dup} twice")
@@ -301,7 +312,13 @@ def _import(b: ModelBuilder, hand: ResolvedHand, xml: str, pos: Vec3, drive: Dri
 
 
 def _short(label: str) -> str:
+    """The MJCF name in a Newton label ("model/worldbody/.../name")."""
     return label.rsplit("/", 1)[-1]
+
+
+def _newton_name(name: str) -> str:
+    """An MJCF name as Newton's importer stores it (its sanitize_name: '-' becomes '_')."""
+    return name.replace("-", "_")
 
 
 def _palm_offset(hand: ResolvedHand, xml: str, drive: DriveConfig) -> np.ndarray:
@@ -309,7 +326,7 @@ def _palm_offset(hand: ResolvedHand, xml: str, drive: DriveConfig) -> np.ndarray
     b = ModelBuilder()
     SolverMuJoCo.register_custom_attributes(b)
     _import(b, hand, xml, (0.0, 0.0, 0.0), drive)
-    palm = [_short(l) for l in b.body_label].index(hand.mapping.palm)
+    palm = [_short(l) for l in b.body_label].index(_newton_name(hand.mapping.palm))
     return np.array(wp.transform_point(b.body_q[palm], wp.vec3(*hand.mapping.palm_point)))
 
 
@@ -361,7 +378,7 @@ def build_mjcf_hand(b: ModelBuilder, cfg: HandConfig, palm_target: Vec3, drive: 
     bodies = {_short(l): i for i, l in enumerate(b.body_label[body0:])}
     joints = {_short(l): joint0 + i for i, l in enumerate(b.joint_label[joint0:])}
     for f, d, r in conv.mimics:
-        b.set_joint_mimic(joints[f], joints[d], coeffs=(0.0, r))
+        b.set_joint_mimic(joints[_newton_name(f)], joints[_newton_name(d)], coeffs=(0.0, r))
     gravcomp = b.custom_attributes["mujoco:gravcomp"]
     for i in range(body0, b.body_count):
         gravcomp.values[i] = 1.0                     # as the built-in hand: the root servo carries no weight
@@ -377,7 +394,7 @@ def build_mjcf_hand(b: ModelBuilder, cfg: HandConfig, palm_target: Vec3, drive: 
         b.shape_margin[s] = shape_cfg.margin
         b.shape_gap[s] = shape_cfg.gap
     follows = set(b.constraint_mimic_joint0) | {j for j in range(joint0, b.joint_count) if b.joint_mimic_joint[j] >= 0}
-    actuated = {joints[n] for n in m.actuated}
+    actuated = {joints[_newton_name(n)] for n in m.actuated}
     names, held, observed = [], [], []
     for j in range(joint0 + 1, b.joint_count):
         name = _short(b.joint_label[j])
@@ -396,7 +413,7 @@ def build_mjcf_hand(b: ModelBuilder, cfg: HandConfig, palm_target: Vec3, drive: 
     lo, hi = root_limits()
     act = list(range(ROOT_DOFS))
     for n in m.actuated:
-        j = joints[n]
+        j = joints[_newton_name(n)]
         act.append(b.joint_q_start[j] - coord0)
         lo.append(b.joint_limit_lower[b.joint_qd_start[j]])
         hi.append(b.joint_limit_upper[b.joint_qd_start[j]])
@@ -404,6 +421,6 @@ def build_mjcf_hand(b: ModelBuilder, cfg: HandConfig, palm_target: Vec3, drive: 
     return HandLayout(
         dof_names=[f"root_{a}" for a in ("x", "y", "z", "rx", "ry", "rz")] + names, actuated=np.array(act) + coord0,
         lower=np.array(lo), upper=np.array(hi), coord_count=b.joint_coord_count - coord0, body_names=body_names,
-        palm_body=bodies[m.palm], tip_bodies=[bodies[n] for n in m.fingertips],
+        palm_body=bodies[_newton_name(m.palm)], tip_bodies=[bodies[_newton_name(n)] for n in m.fingertips],
         tip_offsets=np.array(m.tip_offsets, dtype=np.float64), observed=np.array(observed),
-        grasp_pose_deg=dict(m.grasp_pose_deg), palm_point=np.array(m.palm_point))
+        grasp_pose_deg={_newton_name(k): v for k, v in m.grasp_pose_deg.items()}, palm_point=np.array(m.palm_point))

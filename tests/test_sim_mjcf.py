@@ -119,8 +119,9 @@ def _one_line_error(hand: dict, *names: str) -> str:
 
 
 def test_bad_hand_inputs_fail_in_one_line_naming_the_file_and_the_name(tmp_path):
-    """A mapping naming a joint or a body the file lacks, a mapped ball joint, a missing mesh file and an
-    MJCF that does not parse each raise one line that names the file and the offending name."""
+    """A mapping naming a joint or a body the file lacks or holding a value of the wrong type, a ball joint,
+    a missing mesh file and an MJCF that does not parse each raise one line that names the file and the
+    offending name."""
     d = _copy_toy(tmp_path)
     xml = d / "hand.xml"
     text = (d / "mapping.toml").read_text()
@@ -128,6 +129,8 @@ def test_bad_hand_inputs_fail_in_one_line_naming_the_file_and_the_name(tmp_path)
     _one_line_error({"mapping": str(d / "joint.toml")}, str(xml), "'FFJ9'", "did you mean")
     (d / "body.toml").write_text(text.replace('"mfdistal"', '"mftip"'))
     _one_line_error({"mapping": str(d / "body.toml")}, str(xml), "'mftip'")
+    (d / "type.toml").write_text(text.replace('palm = "palm"', "palm = 3"))
+    _one_line_error({"mapping": str(d / "type.toml")}, str(d / "type.toml"), "palm must be a string")
     ball = d / "ball.xml"
     ball.write_text(xml.read_text().replace('<joint name="THJ1" axis="-1 0 0" range="-0.262 1.571"/>',
                                             '<joint name="THJ1" type="ball" range="0 1"/>'))
