@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-import newton
 from newton import JointTargetMode, ModelBuilder
 
 from sim.layout import ROOT_DOFS
