@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 import newton
 from sim.constants import CAMERA_EYES, CAMERA_TARGETS, CLOUD_CROP_BOX, TABLE_CENTRE, TABLE_TOP_Z
 from sim.env import EnvConfig, GraspEnv
+from sim.layout import OBJECT_POS, OBJECT_QUAT
 from sim.objects import ObjectSet, TaskTable
 from sim.pointcloud import INVALID, CloudConfig
 
@@ -125,8 +126,8 @@ def test_moving_and_scaling_the_object_changes_no_camera_and_no_crop():
         env = _env("raycast", scale)
         q = env.joint_q.clone()
         for x, y, z, yaw in ((0.0, 0.0, 0.0, YAW), (0.12, -0.07, 0.0, 1.3), (-0.3, 0.05, 0.69, 2.0)):   # the last straddles z = 0.7
-            q[:, -7:-4] = torch.tensor([x, y, TABLE_TOP_Z + max(z, HALF[2] * scale)])
-            q[:, -4:] = torch.as_tensor(Rotation.from_rotvec([0, 0, yaw]).as_quat(), dtype=torch.float32)
+            q[:, OBJECT_POS] = torch.tensor([x, y, TABLE_TOP_Z + max(z, HALF[2] * scale)])
+            q[:, OBJECT_QUAT] = torch.as_tensor(Rotation.from_rotvec([0, 0, yaw]).as_quat(), dtype=torch.float32)
             _set(env, q)
             obs = env._observe()
             pts, lab, rays = obs["point_cloud"].numpy(), obs["point_label"].numpy(), env._cloud.ray.numpy()

@@ -17,6 +17,7 @@ import trimesh
 from algo_reach_env import one_thread  # noqa: F401 (autouse fixture)
 
 from sim.env import EnvConfig, GraspEnv
+from sim.layout import NUM_ACTIONS
 from sim.objects import ObjectSet, TaskTable
 from sim.pointcloud import CloudConfig
 from stages.algo.ppo import PPO, PPOConfig
@@ -82,7 +83,7 @@ def test_privileged_observations_do_not_reach_a_vision_policy(env):
         a.update_normalizer(obs)
         b.update_normalizer(noisy)
         assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
-        obs, _, _, _ = env.step(torch.rand(2, 24, generator=gen) * 2 - 1)
+        obs, _, _, _ = env.step(torch.rand(2, NUM_ACTIONS, generator=gen) * 2 - 1)
 
 
 def test_a_frozen_vision_specialist_keeps_its_backbone_and_normaliser(env):

@@ -7,7 +7,7 @@ improves by less than `gigsl.min_improvement` -> distil the final state speciali
 vision generalist VG1 -> vision clusters from VG1's backbone features -> vision GiGSL iterations
 -> evaluation of every generalist and specialist team -> report.
 
-Presets (`workflow/presets/*.toml`) and ablation variants are data: they set fields of
+Presets (`stages/unidexgrasp/presets/*.toml`) and ablation variants are data: they set fields of
 `UniDexConfig`, and every variant shares the cached upstream artifacts it does not change.
 """
 
