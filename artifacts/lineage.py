@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Iterable
 
-from artifacts.store import Store
+from artifacts.store import CorruptArtifactError, Store
 
 
 def input_keys(manifest: dict) -> list[tuple[str, str]]:
@@ -19,7 +19,8 @@ def input_keys(manifest: dict) -> list[tuple[str, str]]:
 
 
 def ancestors(store: Store, keys: Iterable[str]) -> set[str]:
-    """The keys and every key they were computed from (keys absent from the store included)."""
+    """The keys and every key they were computed from (keys absent from the store included);
+    CorruptArtifactError when a manifest on the way cannot be trusted to name its inputs."""
     seen: set[str] = set()
     stack = list(keys)
     while stack:
@@ -33,10 +34,14 @@ def ancestors(store: Store, keys: Iterable[str]) -> set[str]:
 
 
 def lineage_tree(store: Store, key: str) -> dict:
-    """`{key, stage, label, partition, present, inputs: [{name, ...subtree}]}`."""
+    """`{key, stage, label, partition, present, inputs: [{name, ...subtree}]}`; a node whose
+    manifest cannot be trusted is `{key, present, corrupt: reason, inputs: []}`."""
     if not store.has(key):
         return {"key": key, "present": False, "inputs": []}
-    m = store.manifest(key)
+    try:
+        m = store.manifest(key)
+    except CorruptArtifactError as e:
+        return {"key": key, "present": True, "corrupt": "; ".join(e.problems), "inputs": []}
     return {"key": key, "stage": m["stage"], "label": m.get("label"), "partition": m.get("partition"),
             "present": True,
             "inputs": [dict(lineage_tree(store, k), name=n) for n, k in input_keys(m)]}

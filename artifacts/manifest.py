@@ -1,11 +1,14 @@
 """The manifest of a published artifact: what made it, and the sha256 of every file it holds.
 
-`manifest.json` is written last into the staging dir; an object dir without it is a miss.
+`manifest.json` is written last into the staging dir; an object dir without it is a miss. A
+manifest cannot lie about what made it: its key is the sha256 of the key components it records
+(`manifest_key`), so an edited param or input no longer matches the directory it sits in.
 """
 
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import os
 from pathlib import Path
@@ -20,6 +23,96 @@ REQUIRED_FIELDS = (
     "key", "stage", "partition", "label", "code_version", "sources_hash", "params", "inputs",
     "files", "versions", "started", "finished", "duration_s", "host", "status",
 )
+KEY_FIELDS = ("stage", "partition", "code_version", "sources_hash", "params", "inputs")
+"""Manifest fields hashed into the key, with `key_versions` (the package releases the key holds)."""
+_LEGACY_MAX_VERSIONS = 12
+"""Manifests written before `key_versions` was recorded: the key's packages are found among at
+most this many recorded versions (2^n candidate subsets)."""
+
+
+def canonical_json(obj: Any) -> str:
+    """The JSON a key hashes: sorted keys, no whitespace."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+
+
+def sha256_text(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def components_key(components: dict) -> str:
+    """The cache key of key components `{stage, partition, code_version, sources_hash, params,
+    inputs, versions}` (docs/design.md); fan-in input lists are hashed sorted."""
+    c = dict(components, inputs={k: sorted(v) if isinstance(v, list) else v
+                                 for k, v in components["inputs"].items()})
+    return sha256_text(canonical_json(c))
+
+
+def manifest_key_matches(manifest: dict, key: str) -> bool:
+    """True when the key components a (well-formed) manifest records hash to `key`."""
+    base = {f: manifest[f] for f in KEY_FIELDS}
+    if "key_versions" in manifest:
+        candidates: Any = [manifest["key_versions"]]
+    else:  # an older manifest: the key held the releases of some of the recorded packages
+        releases = sorted((n, str(v).split("+")[0]) for n, v in manifest["versions"].items())
+        if len(releases) > _LEGACY_MAX_VERSIONS:
+            return False
+        candidates = (dict(c) for r in range(len(releases) + 1) for c in itertools.combinations(releases, r))
+    return any(components_key(dict(base, versions=v)) == key for v in candidates)
+
+
+def _is_str_dict(v: Any) -> bool:
+    return isinstance(v, dict) and all(isinstance(k, str) and isinstance(x, str) for k, x in v.items())
+
+
+def _is_files(v: Any) -> bool:
+    """`{relpath: sha256}` whose paths stay inside the artifact dir."""
+    return _is_str_dict(v) and all(not Path(r).is_absolute() and ".." not in Path(r).parts for r in v)
+
+
+def _is_inputs(v: Any) -> bool:
+    return isinstance(v, dict) and all(
+        isinstance(x, str) or (isinstance(x, list) and all(isinstance(k, str) for k in x)) for x in v.values())
+
+
+_TYPES = {
+    "key": (lambda v: isinstance(v, str), "a string"),
+    "stage": (lambda v: isinstance(v, str), "a string"),
+    "partition": (lambda v: v is None or isinstance(v, str), "a string or null"),
+    "label": (lambda v: isinstance(v, str), "a string"),
+    "code_version": (lambda v: isinstance(v, str), "a string"),
+    "sources_hash": (lambda v: isinstance(v, str), "a string"),
+    "params": (lambda v: isinstance(v, dict), "a table"),
+    "inputs": (_is_inputs, "a table of keys or key lists"),
+    "files": (_is_files, "a table of relative path: sha256"),
+    "versions": (_is_str_dict, "a table of package: version"),
+    "key_versions": (_is_str_dict, "a table of package: release"),
+    "duration_s": (lambda v: isinstance(v, (int, float)) and not isinstance(v, bool), "a number"),
+}
+
+
+def format_problems(manifest: Any) -> list[str]:
+    """Missing fields and wrong types of a complete manifest ([] = well-formed)."""
+    if not isinstance(manifest, dict):
+        return [f"{MANIFEST} is not a table"]
+    missing = [f for f in REQUIRED_FIELDS if f not in manifest]
+    if missing:
+        return [f"{MANIFEST} lacks field(s) {', '.join(missing)}"]
+    bad = [f"{f} must be {what}, got {type(manifest[f]).__name__}"
+           for f, (ok, what) in _TYPES.items() if f in manifest and not ok(manifest[f])]
+    return [f"{MANIFEST} is malformed: " + "; ".join(bad)] if bad else []
+
+
+def manifest_problems(manifest: Any, key: str) -> list[str]:
+    """What is wrong with a complete manifest of the object dir `key` ([] = well-formed and honest):
+    missing fields, wrong types, or key components that do not hash to `key` (an edited manifest)."""
+    problems = format_problems(manifest)
+    if problems:
+        return problems
+    if manifest["key"] != key:
+        return [f"{MANIFEST} names key {manifest['key'][:16]}, not its directory's"]
+    if not manifest_key_matches(manifest, key):
+        return [f"{MANIFEST} was edited: its stage/params/inputs/versions no longer hash to its key"]
+    return []
 
 
 def sha256_file(path: Path, bufsize: int = 1 << 20) -> str:

@@ -2,15 +2,18 @@
 
 Layout under the root (`--store DIR`, else `$DEXFORGE_STORE`, else `./.dexforge`):
 
+    dexforge-store.json        the store marker: commands that delete refuse a folder without it
     objects/<key[:2]>/<key>/   published artifacts; `manifest.json` is written last
-    tmp/<uuid>/                publish staging; only garbage after a crash (`workflow gc` cleans it)
+    tmp/<key>.<uuid>/          publish staging of a key; only garbage after a crash (`workflow gc`)
     scratch/<key>/             checkpoints and live metrics of a stage being computed
-    locks/<key>.lock           fcntl lock, held only while a key is computed or published
+    locks/<key>.lock           fcntl lock, held only while a key is computed, published or deleted
+    locks/run-<run_id>.lock    held while that `workflow run` lives
     runs/<run_id>.json         one record per `workflow run`
 
-Publishing is atomic: payload is written into `tmp/<uuid>/`, every file fsynced, the manifest
-written last, then the directory is renamed into `objects/`. A crash can leave garbage in `tmp/`
-but never a half-written object. Reading an artifact verifies the sha256 of every file.
+Publishing is atomic: payload is written into `tmp/<key>.<uuid>/`, every file fsynced, the
+manifest written last, then the directory is renamed into `objects/`. A crash can leave garbage in
+`tmp/` but never a half-written object. Reading an artifact verifies its manifest (well-formed,
+and its key components hash to its key) and the sha256 of every file.
 """
 
 from __future__ import annotations
@@ -20,19 +23,30 @@ import errno
 import fcntl
 import json
 import os
+import re
 import shutil
 import uuid
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
-from artifacts.manifest import MANIFEST, SUMMARY, hash_files, payload_files, read_manifest, sha256_file
+from artifacts.manifest import (MANIFEST, SUMMARY, format_problems, hash_files, manifest_problems, payload_files, read_manifest,
+                                sha256_file, write_json_durable)
 
 ENV_VAR = "DEXFORGE_STORE"
 DEFAULT_ROOT = ".dexforge"
+MARKER = "dexforge-store.json"
+SUBDIRS = ("objects", "tmp", "scratch", "locks", "runs")
+KEY = re.compile(r"[0-9a-f]{64}")
+"""A cache key: 64 lower-case hex digits (sha256)."""
+_SHARD = re.compile(r"[0-9a-f]{2}")
 
 
 class StoreError(Exception):
     """A user-facing store problem (unknown key, ambiguous prefix, ...)."""
+
+
+class ReadOnlyStoreError(StoreError):
+    """The store cannot be written: hits can still be read, nothing can be computed or recorded."""
 
 
 class CorruptArtifactError(StoreError):
@@ -48,6 +62,12 @@ class CorruptArtifactError(StoreError):
             f"Recompute it with `workflow run CONFIG --force {label or 'STAGE'}`, or remove it with "
             f"`workflow verify --delete` so the next `workflow run` recomputes it."
         )
+
+
+def staging_key(name: str) -> str | None:
+    """The key a `tmp/` entry stages (`<key>.<uuid>[.replaced|.deleted]`), None for other names."""
+    head = name.split(".", 1)[0]
+    return head if KEY.fullmatch(head) else None
 
 
 def resolve_root(cli_value: str | os.PathLike | None = None) -> Path:
@@ -154,15 +174,71 @@ class Store:
     def scratch_root(self) -> Path:
         return self.root / "scratch"
 
+    # ---- layout
+    def is_store(self) -> bool:
+        """True for a store root: it has the marker, or (made before the marker existed) a
+        published artifact."""
+        if (self.root / MARKER).is_file():
+            return True
+        return any((d / MANIFEST).is_file() for d in self._object_dirs())
+
+    def _check_layout(self) -> None:
+        """StoreError when a file sits where the store keeps a directory (a subdir or a shard)."""
+        fix = "move it away, and the store recreates the directory"
+        if self.root.exists() and not self.root.is_dir():
+            raise StoreError(f"store root {self.root} is a file, not a directory; give a directory with --store DIR")
+        for name in SUBDIRS:
+            p = self.root / name
+            if p.exists() and not p.is_dir():
+                raise StoreError(f"store {self.root}: {p} is a file where the store keeps a directory; {fix}")
+        objects = self.root / "objects"
+        if objects.is_dir():
+            for shard in objects.iterdir():
+                if _SHARD.fullmatch(shard.name) and not shard.is_dir():
+                    raise StoreError(f"store {self.root}: {shard} is a file where the store keeps a "
+                                     f"directory of artifacts; {fix}")
+
+    def require(self) -> None:
+        """StoreError (one line naming the path and the fix) unless the root is a sound store:
+        what commands that read or clean a store check first."""
+        if not self.root.is_dir():
+            raise StoreError(f"no store at {self.root} (the directory does not exist); give the store's "
+                             f"root with --store DIR or $DEXFORGE_STORE")
+        if not self.is_store():
+            raise StoreError(f"{self.root} is not a dexforge store (no {MARKER} and no published artifact); "
+                             f"give the store's root with --store DIR")
+        self._check_layout()
+
+    def prepare(self) -> None:
+        """Create (or check) the layout and the marker, and check that every part can be written,
+        before anything runs. StoreError naming the path and the fix; ReadOnlyStoreError when the
+        store cannot be written."""
+        self._check_layout()
+        try:
+            for name in SUBDIRS:
+                (self.root / name).mkdir(parents=True, exist_ok=True)
+            for name in SUBDIRS:
+                probe = self.root / name / f".write-probe.{os.getpid()}"
+                probe.touch()
+                probe.unlink()
+            if not (self.root / MARKER).is_file():
+                write_json_durable(self.root / MARKER, {"format": 1})
+        except OSError as e:
+            raise ReadOnlyStoreError(f"store {self.root} cannot be written ({e.strerror}: {e.filename})") from None
+
     # ---- queries
     def has(self, key: str) -> bool:
         """True when the key is published with a complete manifest (checksums not checked)."""
         return read_manifest(self.object_dir(key)) is not None
 
     def manifest(self, key: str) -> dict:
+        """The artifact's manifest; CorruptArtifactError when it is malformed or was edited."""
         m = read_manifest(self.object_dir(key))
         if m is None:
             raise StoreError(f"no complete artifact {key} in store {self.root}")
+        problems = manifest_problems(m, key)
+        if problems:
+            raise CorruptArtifactError(key, problems)
         return m
 
     def payload_bytes(self, key: str) -> int:
@@ -170,23 +246,29 @@ class Store:
         d = self.object_dir(key)
         return sum((d / f).stat().st_size for f in self.manifest(key)["files"] if (d / f).exists())
 
-    def keys(self) -> Iterator[str]:
-        """Every key with an object dir (complete or not), sorted."""
+    def _object_dirs(self) -> Iterator[Path]:
+        """`objects/<key[:2]>/<key>/` dirs, sorted; anything else under objects/ is not the store's."""
         base = self.root / "objects"
         if not base.is_dir():
             return
         for shard in sorted(base.iterdir()):
-            if shard.is_dir():
+            if _SHARD.fullmatch(shard.name) and shard.is_dir():
                 for d in sorted(shard.iterdir()):
-                    if d.is_dir():
-                        yield d.name
+                    if KEY.fullmatch(d.name) and d.name[:2] == shard.name and d.is_dir():
+                        yield d
+
+    def keys(self) -> Iterator[str]:
+        """Every key with an object dir (complete or not), sorted."""
+        for d in self._object_dirs():
+            yield d.name
 
     def resolve(self, prefix: str) -> str:
         """The unique key starting with `prefix`."""
         if len(prefix) < 2:
             raise StoreError("give at least 2 characters of the key")
         shard = self.root / "objects" / prefix[:2]
-        matches = sorted(d.name for d in shard.iterdir() if d.name.startswith(prefix)) if shard.is_dir() else []
+        matches = sorted(d.name for d in shard.iterdir()
+                         if d.name.startswith(prefix) and KEY.fullmatch(d.name)) if shard.is_dir() else []
         if not matches:
             raise StoreError(f"no artifact with key prefix {prefix!r} in store {self.root} (see `workflow ls`)")
         if len(matches) > 1:
@@ -194,15 +276,16 @@ class Store:
         return matches[0]
 
     def verify(self, key: str) -> list[str]:
-        """Problems found checking every file of an object against its manifest ([] = sound)."""
+        """Problems found checking an object's manifest (well-formed, hashing to its key) and every
+        file against the manifest's checksums ([] = sound)."""
         d = self.object_dir(key)
         m = read_manifest(d)
         if m is None:
             return [f"{MANIFEST} missing or incomplete"]
-        problems = []
-        if m.get("key") != key:
-            problems.append(f"{MANIFEST} names key {m.get('key')}")
-        files = m.get("files", {})
+        if problems := format_problems(m):
+            return problems
+        problems = manifest_problems(m, key)
+        files = m["files"]
         for rel, digest in sorted(files.items()):
             p = d / rel
             if not p.is_file():
@@ -257,25 +340,28 @@ class Store:
 
     def is_running(self, key: str) -> bool:
         """True while some process holds the key's lock (computing or publishing it)."""
-        if not self.lock_path(key).exists():
-            return False
-        with self.lock(key, blocking=False) as got:
-            return not got
+        return lock_held(self.lock_path(key))
 
     # ---- publishing
-    def new_staging(self) -> Path:
-        """A fresh `tmp/<uuid>/` dir to build an artifact in."""
-        d = self.tmp_dir / uuid.uuid4().hex
+    def new_staging(self, key: str) -> Path:
+        """A fresh `tmp/<key>.<uuid>/` dir to build the artifact `key` in (the caller holds its
+        lock, so gc, which probes that lock, never removes it while it is in use)."""
+        d = self.tmp_dir / f"{key}.{uuid.uuid4().hex}"
         d.mkdir(parents=True)
         return d
 
     def publish(self, key: str, staging: Path, manifest: dict) -> Path:
         """Checksum, fsync and atomically move a staging dir into `objects/`; manifest last.
 
-        The caller must hold `lock(key)`. An existing object for the key (a `--force` rerun) is
-        moved aside first and removed after the new one is in place.
+        The caller must hold `lock(key)`. The manifest must be complete and its key components
+        must hash to `key` (ValueError otherwise: a manifest never lies about its key). An existing
+        object for the key (a `--force` rerun) is moved aside first and removed after the new one
+        is in place.
         """
         manifest = dict(manifest, key=key, files=hash_files(staging), status="complete")
+        problems = manifest_problems(manifest, key)
+        if problems:
+            raise ValueError(f"cannot publish {key}: " + "; ".join(problems))
         _fsync_tree(staging)
         with open(staging / MANIFEST, "w") as f:
             json.dump(manifest, f, indent=1, sort_keys=True)
@@ -286,7 +372,7 @@ class Store:
         dest.parent.mkdir(parents=True, exist_ok=True)
         old = None
         if dest.exists():
-            old = self.tmp_dir / f"{uuid.uuid4().hex}.replaced"
+            old = self.tmp_dir / f"{key}.{uuid.uuid4().hex}.replaced"
             os.replace(dest, old)
         os.replace(staging, dest)
         _fsync_dir(dest.parent)
@@ -295,13 +381,38 @@ class Store:
             shutil.rmtree(old, ignore_errors=True)
         return dest
 
-    def delete(self, key: str) -> None:
-        """Remove an object: first renamed into tmp/ (atomic), then deleted."""
-        d = self.object_dir(key)
-        if d.exists():
-            trash = self.tmp_dir / f"{uuid.uuid4().hex}.deleted"
-            trash.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(d, trash)
-            shutil.rmtree(trash, ignore_errors=True)
-        self._verified.discard(key)
+    def delete(self, key: str) -> bool:
+        """Remove an object unless its key is locked (being computed or published): first renamed
+        into tmp/ (atomic), then deleted. False when it was locked and so kept."""
+        with self.lock(key, blocking=False) as got:
+            if not got:
+                return False
+            d = self.object_dir(key)
+            if d.exists():
+                trash = self.tmp_dir / f"{key}.{uuid.uuid4().hex}.deleted"
+                trash.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(d, trash)
+                shutil.rmtree(trash, ignore_errors=True)
+            self._verified.discard(key)
+            return True
+
+
+def lock_held(path: Path) -> bool:
+    """True while some process holds the fcntl lock on `path` (probed read-only, so it works on a
+    read-only store; a missing file is a free lock)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except (FileNotFoundError, NotADirectoryError):
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as e:
+        if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+            return True
+        raise
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return False
+    finally:
+        os.close(fd)
 

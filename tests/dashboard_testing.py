@@ -10,9 +10,10 @@ import numpy as np
 
 from artifacts.episodes import Episode, write_episode
 from artifacts.metrics import MetricsWriter
-from artifacts.runs import RunRecord, now_iso
+from artifacts.runs import RunRecord
 from artifacts.store import Store
 from sim.constants import TABLE_TOP_Z
+from toy.artifacts import manifest_for
 
 
 def key_of(name: str) -> str:
@@ -52,13 +53,15 @@ class StoreBuilder:
         """Declare a node of the run and (unless `publish=False`) publish its artifact.
 
         `files` maps relative paths to bytes, a callable `f(path)` that writes the file, or an
-        `Episode` (written with `write_episode` under that name).
+        `Episode` (written with `write_episode` under that name). A published artifact's key
+        hashes its manifest (params `{"name": name}`); an unpublished node's key is `key_of(name)`.
         """
-        key = key_of(name)
         label = label or stage
         node_name = label if partition is None else f"{label}[{partition}]"
+        key = key_of(name)
         if publish:
-            staging = self.store.new_staging()
+            key, manifest = manifest_for(stage, {"name": name}, inputs, partition, label)
+            staging = self.store.new_staging(key)
             (staging / "summary.json").write_text(json.dumps(summary or {}))
             if metrics:
                 writer = MetricsWriter(staging / "metrics.mcap", stage, partition)
@@ -74,10 +77,6 @@ class StoreBuilder:
                     content(staging / rel)
                 else:
                     (staging / rel).write_bytes(content)
-            manifest = {"stage": stage, "partition": partition, "label": label,
-                        "code_version": "1", "sources_hash": "0" * 64, "params": {},
-                        "inputs": inputs or {}, "versions": {}, "started": now_iso(),
-                        "finished": now_iso(), "duration_s": 1.5, "host": "test"}
             with self.store.lock(key):
                 self.store.publish(key, staging, manifest)
         self.record.set_node(node_name, label=label, stage=stage, partition=partition, key=key,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import signal
 import subprocess
 import sys
@@ -15,15 +14,9 @@ from artifacts.checkpoint import Checkpointer
 from artifacts.metrics import MetricsWriter, read_metrics
 from artifacts.runs import RunRecord, load_runs
 from artifacts.store import CorruptArtifactError, Store, resolve_root
+from toy.artifacts import publish
 
 
-def _publish(store: Store, key: str, payload: dict[str, bytes]) -> None:
-    staging = store.new_staging()
-    for name, data in payload.items():
-        (staging / name).write_bytes(data)
-    (staging / "summary.json").write_text(json.dumps({"n": len(payload)}))
-    with store.lock(key):
-        store.publish(key, staging, {"stage": "s", "partition": None, "label": "s"})
 
 
 def test_root_resolution(tmp_path, monkeypatch):
@@ -37,14 +30,12 @@ def test_root_resolution(tmp_path, monkeypatch):
 
 def test_publish_is_complete_and_verified(tmp_path):
     store = Store(tmp_path)
-    key = "ab" + "0" * 62
-    assert not store.has(key)
-    _publish(store, key, {"a.bin": b"hello", "b.txt": b"world"})
+    key = publish(store, {"a.bin": b"hello", "b.txt": b"world"})
     art = store.open(key)
     assert art.summary == {"n": 2} and art.file("a.bin").read_bytes() == b"hello"
     assert set(art.manifest["files"]) == {"a.bin", "b.txt", "summary.json"}
     assert not list(store.tmp_dir.iterdir())  # staging moved, not copied
-    assert store.resolve("ab00") == key
+    assert store.resolve(key[:4]) == key
 
 
 def test_npz_reads_all_or_only_the_named_arrays(tmp_path):
@@ -55,8 +46,7 @@ def test_npz_reads_all_or_only_the_named_arrays(tmp_path):
     buf = io.BytesIO()
     np.savez(buf, small=np.arange(3), big=np.zeros((4, 5)))
     store = Store(tmp_path)
-    key = "cd" + "0" * 62
-    _publish(store, key, {"t.npz": buf.getvalue()})
+    key = publish(store, {"t.npz": buf.getvalue()})
     art = store.open(key)
     assert set(art.npz("t.npz")) == {"small", "big"}
     assert list(art.npz("t.npz", ["small"])) == ["small"]
@@ -74,8 +64,7 @@ def test_dir_without_manifest_is_a_miss(tmp_path):
 
 def test_corrupt_payload_names_key_and_file(tmp_path):
     store = Store(tmp_path)
-    key = "ef" + "2" * 62
-    _publish(store, key, {"w.bin": b"weights"})
+    key = publish(store, {"w.bin": b"weights"})
     (store.object_dir(key) / "w.bin").write_bytes(b"weightz")
     with pytest.raises(CorruptArtifactError) as e:
         Store(tmp_path).open(key)
@@ -169,9 +158,8 @@ def test_a_packed_store_unpacks_into_a_sound_store_without_its_big_artifacts(tmp
     from artifacts.pack import pack_store
 
     store = Store(tmp_path / "a")
-    small, big = "aa" + "0" * 62, "bb" + "0" * 62
-    _publish(store, small, {"x.bin": b"1" * 100})
-    _publish(store, big, {"x.bin": b"2" * 5000})
+    small = publish(store, {"x.bin": b"1" * 100}, params={"n": 1})
+    big = publish(store, {"x.bin": b"2" * 5000}, params={"n": 2})
     (store.scratch_dir("cc" + "0" * 62)).mkdir(parents=True)
     (store.scratch_dir("cc" + "0" * 62) / "ckpt.pt").write_bytes(b"checkpoint")
     store.runs_dir.mkdir(parents=True, exist_ok=True)

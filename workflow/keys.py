@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import hashlib
 import json
 from importlib import metadata
 from typing import Any
+
+from artifacts.manifest import canonical_json, components_key, sha256_text
 
 KEY_FORMAT = 2
 """Version of what a key covers and how: bumped whenever the hashing changes, which changes every key
@@ -26,14 +27,6 @@ DEFAULT_PACKAGES = ("torch", "warp-lang", "newton", "mujoco-warp")
 """Packages whose release enters a stage's key unless the stage names its own."""
 PHYSICS_PACKAGES = ("warp-lang", "newton", "mujoco-warp")
 """What a simulation-only stage (no torch) depends on."""
-
-
-def canonical_json(obj: Any) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
-
-
-def sha256_text(text: str) -> str:
-    return hashlib.sha256(text.encode()).hexdigest()
 
 
 @functools.cache
@@ -70,12 +63,13 @@ def key_components(stage, params: Any, partition: str | None, inputs: dict[str, 
 
 
 def cache_key(components: dict) -> str:
+    """The key of `key_components(...)` (artifacts.manifest.components_key, which `verify` uses to
+    recompute a key from its manifest)."""
     try:
-        text = canonical_json(components)
+        return components_key(components)
     except (TypeError, ValueError) as e:
         raise TypeError(f"stage {components['stage']}: params must be plain data (numbers, strings, "
                         f"bools, lists, dicts, nested dataclasses) to enter the cache key: {e}") from None
-    return sha256_text(text)
 
 
 def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
