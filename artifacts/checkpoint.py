@@ -1,7 +1,9 @@
 """Intra-stage checkpoints in `scratch/<key>/`: write-then-rename, keep the last two.
 
-A stage killed mid-run and restarted with the same cache key gets back the newest checkpoint
-that loads (a file torn by a crash, or corrupt, is skipped in favour of the one before).
+Each `ckpt_<step>.pt` has a sidecar `ckpt_<step>.pt.sha256` (the file's sha256, written before
+the checkpoint is renamed into place). A stage killed mid-run and restarted with the same cache
+key gets back the newest checkpoint whose checksum matches and that loads; a torn, corrupt or
+unchecksummed file is named and skipped in favour of the one before.
 """
 
 from __future__ import annotations
@@ -12,8 +14,28 @@ import re
 from pathlib import Path
 from typing import Any, Callable
 
+from artifacts.manifest import sha256_file
+
 _NAME = re.compile(r"^ckpt_(\d+)\.pt$")
+SUFFIX = ".sha256"
 log = logging.getLogger(__name__)
+
+
+def sidecar(path: Path) -> Path:
+    """The checksum file of checkpoint `path`."""
+    return path.with_name(path.name + SUFFIX)
+
+
+def checkpoint_problem(path: Path) -> str | None:
+    """Why the checkpoint file cannot be trusted (None = its sha256 matches its sidecar)."""
+    side = sidecar(path)
+    try:
+        expected = side.read_text().strip()
+    except OSError:
+        return f"it has no checksum file {side.name}"
+    if sha256_file(path) != expected:
+        return "it fails its sha256 check"
+    return None
 
 
 class Checkpointer:
@@ -25,6 +47,10 @@ class Checkpointer:
         self.before_save = before_save
         """Called first on every save: the stage context flushes its metrics here, so whatever
         was logged before a checkpoint survives a crash and a resume loses no metrics."""
+        self.loaded_step: int | None = None
+        """The step the last `load()` returned (None: none loaded)."""
+        self.skipped: list[str] = []
+        """One line per checkpoint the last `load()` skipped, naming the file and why."""
 
     def steps(self) -> list[int]:
         """Steps of the checkpoint files present, newest first."""
@@ -49,20 +75,37 @@ class Checkpointer:
             torch.save(state, f)
             f.flush()
             os.fsync(f.fileno())
+        side = sidecar(final)
+        side_tmp = side.with_name(f".{side.name}.{os.getpid()}.tmp")
+        with open(side_tmp, "w") as f:
+            f.write(sha256_file(tmp) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(side_tmp, side)
         os.replace(tmp, final)
         for old in self.steps()[self.keep:]:
             self.path(old).unlink(missing_ok=True)
+            sidecar(self.path(old)).unlink(missing_ok=True)
         return final
 
     def load(self, map_location: str = "cpu") -> tuple[int, dict[str, Any]] | None:
-        """The newest checkpoint that loads, as `(step, state)`; None when there is none."""
+        """The newest checkpoint that passes its checksum and loads, as `(step, state)`; None when
+        there is none. `loaded_step` and `skipped` say which was taken and which were not."""
         import torch
 
+        self.loaded_step, self.skipped = None, []
         for step in self.steps():
-            try:
-                state = torch.load(self.path(step), map_location=map_location, weights_only=True)
-            except Exception as e:  # a torn or corrupt file: fall back to the previous one
-                log.warning("checkpoint %s does not load (%s); trying an older one", self.path(step), e)
+            path = self.path(step)
+            problem = checkpoint_problem(path)
+            if problem is None:
+                try:
+                    state = torch.load(path, map_location=map_location, weights_only=True)
+                except Exception as e:  # a file that matches its checksum yet does not load
+                    problem = f"it does not load ({type(e).__name__}: {e})"
+            if problem is not None:
+                self.skipped.append(f"checkpoint {path} skipped: {problem}")
+                log.warning("%s; trying an older one", self.skipped[-1])
                 continue
+            self.loaded_step = step
             return step, state
         return None

@@ -1,9 +1,14 @@
 """Reference-based garbage collection of a store, scoped by kept runs.
 
-Kept: the last N run records, the runs carrying a kept tag, and runs still alive. Every key a
-kept run names, and everything in those keys' lineage, survives; so does any key being computed
-(its lock is held). Staging dirs in `tmp/` older than `tmp_age_s` are removed too. Run records
-are never deleted: they are small and explain later cache misses.
+Kept: the last N run records (N >= 1), the runs carrying a kept tag, and runs still alive. Every
+key a kept run names, and everything in those keys' lineage, survives; so does any key being
+computed (its lock is held: it is probed again at the moment of deletion). Staging dirs in `tmp/`
+older than `tmp_age_s` are removed too, unless the key they stage is locked. Run records are never
+deleted: they are small and explain later cache misses.
+
+gc refuses (GcRefused, nothing deleted) rather than guess: without a scope, with N < 1, with a tag
+no run carries, on a folder that is not a store, when a run record cannot be read (it cannot know
+what that run keeps), or when a kept artifact's manifest cannot be trusted to name its inputs.
 """
 
 from __future__ import annotations
@@ -13,8 +18,12 @@ import time
 from dataclasses import dataclass, field
 
 from artifacts.lineage import ancestors
-from artifacts.runs import load_runs, run_is_live
-from artifacts.store import Store
+from artifacts.runs import read_runs, run_is_live
+from artifacts.store import KEY, CorruptArtifactError, Store, StoreError, staging_key
+
+
+class GcRefused(StoreError):
+    """gc would have to guess what is still needed; the message names why and the fix."""
 
 
 @dataclass
@@ -28,32 +37,66 @@ class GcPlan:
 
 def plan_gc(store: Store, keep_last: int | None = None, keep_tags: list[str] | tuple = (),
             tmp_age_s: float = 3600.0) -> GcPlan:
-    """What `workflow gc` would delete. Refuses (ValueError) without a scope."""
+    """What `workflow gc` would delete; GcRefused (or StoreError) when it cannot tell safely."""
     if keep_last is None and not keep_tags:
-        raise ValueError("workflow gc needs a scope: --keep-last N and/or --keep-tag T "
-                         "(everything not referenced by those runs is deleted)")
-    runs = load_runs(store.runs_dir)
+        raise GcRefused("workflow gc needs a scope: --keep-last N and/or --keep-tag T "
+                        "(everything not referenced by those runs is deleted)")
+    if keep_last is not None and keep_last < 1:
+        raise GcRefused(f"--keep-last {keep_last}: N must be >= 1 (0 would keep nothing); "
+                        f"to empty the store, delete its directory")
+    store.require()
+    runs, bad = read_runs(store.runs_dir)
+    if bad:
+        more = f" ({len(bad) - 1} more such records)" if len(bad) > 1 else ""
+        raise GcRefused(f"{bad[0]}; gc cannot know what that run keeps: repair or remove the file{more}")
+    known = sorted({t for r in runs for t in r.get("tags", [])})
+    unknown = sorted(set(keep_tags) - set(known))
+    if unknown:
+        raise GcRefused(f"--keep-tag {', '.join(unknown)}: no run carries that tag, so it would keep "
+                        f"nothing; tags in this store: {', '.join(known) or '(none)'}")
     kept = runs[-keep_last:] if keep_last else []
-    kept += [r for r in runs if set(r.get("tags", [])) & set(keep_tags) or run_is_live(r)]
+    kept += [r for r in runs if set(r.get("tags", [])) & set(keep_tags) or run_is_live(r, store.runs_dir)]
     plan = GcPlan(kept_runs=sorted({r["run_id"] for r in kept}))
-    named = {n["key"] for r in kept for n in r.get("nodes", {}).values() if n.get("key")}
-    plan.kept_keys = ancestors(store, named)
+    named = {n["key"] for r in kept for n in r["nodes"].values() if KEY.fullmatch(n.get("key", ""))}
+    try:
+        plan.kept_keys = ancestors(store, named)
+    except CorruptArtifactError as e:
+        raise GcRefused(f"a kept artifact's manifest cannot be trusted to name its inputs ({e.problems[0]}, "
+                        f"key {e.key}); run `workflow verify` and fix or remove it first") from None
     plan.delete_keys = [k for k in store.keys() if k not in plan.kept_keys and not store.is_running(k)]
-    scratch = store.scratch_root
-    if scratch.is_dir():
-        plan.delete_scratch = sorted(d.name for d in scratch.iterdir()
-                                     if d.name not in plan.kept_keys and not store.is_running(d.name))
+    if store.scratch_root.is_dir():
+        plan.delete_scratch = sorted(d.name for d in store.scratch_root.iterdir()
+                                     if KEY.fullmatch(d.name) and d.name not in plan.kept_keys
+                                     and not store.is_running(d.name))
     if store.tmp_dir.is_dir():
         cutoff = time.time() - tmp_age_s
-        plan.delete_tmp = sorted(d.name for d in store.tmp_dir.iterdir() if d.stat().st_mtime < cutoff)
+        plan.delete_tmp = sorted(d.name for d in store.tmp_dir.iterdir() if d.lstat().st_mtime < cutoff
+                                 and not ((k := staging_key(d.name)) and store.is_running(k)))
     return plan
 
 
-def apply_gc(store: Store, plan: GcPlan) -> None:
-    for k in plan.delete_keys:
-        store.delete(k)
+def apply_gc(store: Store, plan: GcPlan) -> list[str]:
+    """Delete what the plan names; each key's lock is taken for its deletion, so a key a run
+    started on since the plan was made is kept. Returns the keys kept for that reason."""
+    busy = [k for k in plan.delete_keys if not store.delete(k)]
     for k in plan.delete_scratch:
-        shutil.rmtree(store.scratch_dir(k), ignore_errors=True)
+        if not _remove_locked(store, k, store.scratch_dir(k)):
+            busy.append(k)
     for name in plan.delete_tmp:
-        p = store.tmp_dir / name
-        shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+        if key := staging_key(name):
+            _remove_locked(store, key, store.tmp_dir / name)
+        else:
+            _remove(store.tmp_dir / name)
+    return busy
+
+
+def _remove(p) -> None:
+    shutil.rmtree(p, ignore_errors=True) if p.is_dir() and not p.is_symlink() else p.unlink(missing_ok=True)
+
+
+def _remove_locked(store: Store, key: str, path) -> bool:
+    """Remove `path` while holding `key`'s lock; False (kept) when a stage holds it."""
+    with store.lock(key, blocking=False) as got:
+        if got:
+            _remove(path)
+        return got

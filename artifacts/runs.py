@@ -3,11 +3,13 @@
 A record holds the config name, tags, start/finish times, status (`running`, `complete`,
 `failed`, `interrupted`) and per node (`label` or `label[partition]`): label, stage, partition, key, state (`hit`, `computed`,
 `failed`, `pending`), duration, the miss reason, and the key components (used to explain the
-next miss of the same label).
+next miss of the same label). While the run lives it holds `locks/run-<run_id>.lock`; a record
+still `running` whose lock is free belongs to a run that was killed.
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import socket
@@ -18,10 +20,16 @@ from pathlib import Path
 from typing import Any
 
 from artifacts.manifest import write_json_durable
+from artifacts.store import lock_held
 
 
 def now_iso() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+
+
+def run_lock_path(runs_dir: Path, run_id: str) -> Path:
+    """The lock a live run holds: `locks/run-<run_id>.lock` beside `runs/`."""
+    return Path(runs_dir).parent / "locks" / f"run-{run_id}.lock"
 
 
 class RunRecord:
@@ -37,6 +45,12 @@ class RunRecord:
             "started": now_iso(), "started_unix": time.time(), "finished": None, "status": status,
             "host": socket.gethostname(), "pid": os.getpid(), "nodes": {}, "error": None,
         }
+        self._lock_fd: int | None = None
+        if status == "running":
+            lock = run_lock_path(self.runs_dir, self.run_id)
+            lock.parent.mkdir(parents=True, exist_ok=True)
+            self._lock_fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+            fcntl.flock(self._lock_fd, fcntl.LOCK_EX)
         self.save()
 
     @property
@@ -55,28 +69,73 @@ class RunRecord:
     def finish(self, status: str, error: str | None = None) -> None:
         self.data.update(status=status, finished=now_iso(), error=error)
         self.save()
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)  # releases the lock
+            self._lock_fd = None
+
+
+def record_problems(record: Any) -> list[str]:
+    """Why a parsed run record cannot be used ([] = usable): wrong types of the fields readers use."""
+    if not isinstance(record, dict):
+        return [f"is not a table but {type(record).__name__}"]
+    checks = {
+        "run_id": (lambda v: isinstance(v, str), "a string"),
+        "tags": (lambda v: isinstance(v, list) and all(isinstance(t, str) for t in v), "a list of strings"),
+        "nodes": (lambda v: isinstance(v, dict) and all(
+            isinstance(n, dict) and isinstance(n.get("key", ""), str) for n in v.values()),
+            "a table of nodes, each with a string key"),
+        "status": (lambda v: isinstance(v, str), "a string"),
+        "started_unix": (lambda v: isinstance(v, (int, float)) and not isinstance(v, bool), "a number"),
+    }
+    problems = [f"lacks {f}" for f in ("run_id", "nodes") if f not in record]
+    problems += [f"{f} must be {what}, got {json.dumps(record[f])[:40]}"
+                 for f, (ok, what) in checks.items() if f in record and not ok(record[f])]
+    return problems
+
+
+def read_runs(runs_dir: Path) -> tuple[list[dict], list[str]]:
+    """Every usable run record (oldest first), and one line per record that cannot be used
+    (unreadable, truncated, wrong types), naming its file."""
+    out, bad = [], []
+    if Path(runs_dir).is_dir():
+        for p in sorted(Path(runs_dir).glob("*.json")):
+            try:
+                record = json.loads(p.read_text())
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+                bad.append(f"run record {p} does not read ({type(e).__name__}: {e})")
+                continue
+            if problems := record_problems(record):
+                bad.append(f"run record {p} is malformed: " + "; ".join(problems))
+                continue
+            out.append(record)
+    return sorted(out, key=lambda r: (r.get("started_unix", 0), r["run_id"])), bad
 
 
 def load_runs(runs_dir: Path) -> list[dict]:
-    """Every readable run record, oldest first."""
-    out = []
-    if Path(runs_dir).is_dir():
-        for p in Path(runs_dir).glob("*.json"):
-            try:
-                out.append(json.loads(p.read_text()))
-            except (OSError, json.JSONDecodeError):
-                continue
-    return sorted(out, key=lambda r: (r.get("started_unix", 0), r.get("run_id", "")))
+    """Every usable run record, oldest first (see `read_runs` for the ones left out)."""
+    return read_runs(runs_dir)[0]
 
 
-def run_is_live(run: dict) -> bool:
-    """True when a run's process still runs on this host (a crashed run's status stays `running`)."""
-    if run.get("status") != "running" or run.get("host") != socket.gethostname():
+def run_is_live(run: dict, runs_dir: Path) -> bool:
+    """True while a run's process lives: it holds its run lock (records from before run locks:
+    its pid still runs on this host). A killed run's status stays `running` in its record."""
+    if run.get("status") != "running":
+        return False
+    lock = run_lock_path(runs_dir, str(run["run_id"]))
+    if lock.exists():
+        return lock_held(lock)
+    if run.get("host") != socket.gethostname():
         return False
     try:
         os.kill(int(run["pid"]), 0)
-    except (ProcessLookupError, KeyError, ValueError):
+    except (ProcessLookupError, KeyError, ValueError, TypeError):
         return False
     except PermissionError:
         return True
     return True
+
+
+def shown_status(run: dict, runs_dir: Path) -> str:
+    """The status to show: `interrupted (killed)` for a record still `running` whose run is gone."""
+    status = str(run.get("status", "?"))
+    return "interrupted (killed)" if status == "running" and not run_is_live(run, runs_dir) else status

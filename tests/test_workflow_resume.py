@@ -52,9 +52,9 @@ def test_sigkill_leaves_no_false_hit_and_resume_skips_done_work(tmp_path):
     before = len(executions(log))
     res = cli("run", str(cfg), "--store", str(store_dir), log=log)
     assert res.returncode == 0, res.stderr
-    assert "resuming: checkpoint step" in res.stdout
     resumed = [w for l, _k, w in executions(log)[before:] if l == "train"]
     first = int(resumed[0].split()[1])
+    assert f"resumed from checkpoint step {first}" in res.stdout
     assert first == ckpt_steps[0] and first >= 30  # restarts at the newest checkpoint
     assert resumed == [f"step {i}" for i in range(first, steps)]
     counts = Counter(train_steps())

@@ -12,6 +12,13 @@ A config file names its pipeline and fills the pipeline's config dataclass (the 
 (`stages/unidexgrasp/presets/`). Unknown keys and values of the wrong type are errors naming the
 key path and the valid keys or choices. `--set ppo.iterations=5` overrides one value (parsed as a
 TOML value).
+
+Every numeric field of a params dataclass declares its valid interval with `bounded`:
+
+    iterations: int = bounded(100, "[1, inf)")      # then its docstring, as for any field
+
+and a value outside it (from a file, a preset, `--set`, or code building params for `g.node`) is
+an error naming the key, the value and the interval.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ import dataclasses
 import difflib
 import enum
 import inspect
+import math
 import re
 import tomllib
 import types
@@ -50,6 +58,77 @@ class LoadedConfig:
     build: Callable
     cfg: Any
     """The filled config dataclass."""
+
+
+_INTERVAL = re.compile(r"([\[(])\s*(-inf|[-+0-9.e]+)\s*,\s*(inf|[-+0-9.e]+)\s*([\])])")
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A closed, open or half-open interval of valid values, written as in maths: "[1, inf)"."""
+
+    text: str
+    lo: float
+    hi: float
+    lo_open: bool
+    hi_open: bool
+
+    @classmethod
+    def parse(cls, text: str) -> "Interval":
+        m = _INTERVAL.fullmatch(text.strip())
+        if m is None:
+            raise ValueError(f"interval {text!r}: write it as \"[lo, hi]\", \"(0, inf)\", \"[0, 1)\", ...")
+        lo, hi = float(m.group(2)), float(m.group(3))
+        if not lo <= hi:
+            raise ValueError(f"interval {text!r} is empty")
+        return cls(text.strip(), lo, hi, m.group(1) == "(", m.group(4) == ")")
+
+    def __contains__(self, x: float) -> bool:
+        if not math.isfinite(x):
+            return False
+        above = x > self.lo if self.lo_open else x >= self.lo
+        below = x < self.hi if self.hi_open else x <= self.hi
+        return above and below
+
+
+def bounded(default: Any = dataclasses.MISSING, interval: str = "", *,
+            default_factory: Any = dataclasses.MISSING) -> Any:
+    """A numeric dataclass field (a number, an optional number, or a list/tuple of numbers) whose
+    values must lie in `interval`; `workflow.config` checks it whenever a config is loaded and
+    whenever `g.node` receives params."""
+    return dataclasses.field(default=default, default_factory=default_factory,
+                             metadata={"range": Interval.parse(interval)})
+
+
+def interval_of(f: dataclasses.Field) -> Interval | None:
+    """The interval a field was declared with (`bounded`), None if it has none."""
+    return f.metadata.get("range")
+
+
+def _numbers(v: Any) -> list:
+    if isinstance(v, bool):
+        return []
+    if isinstance(v, (int, float)):
+        return [v]
+    if isinstance(v, (list, tuple)):
+        return [x for item in v for x in _numbers(item)]
+    return []
+
+
+def range_problems(obj: Any, path: str = "", deep: bool = True) -> list[str]:
+    """`key = value is outside interval` for every bounded field of a dataclass instance that is
+    out of range (nested dataclasses too when `deep`)."""
+    out = []
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        sub = f"{path}.{f.name}" if path else f.name
+        if (iv := interval_of(f)) is not None:
+            bad = [x for x in _numbers(v) if x not in iv]
+            if bad:
+                out.append(f"{sub} = {v!r} is outside {iv.text}")
+        elif deep and dataclasses.is_dataclass(v) and not isinstance(v, type):
+            out += range_problems(v, sub)
+    return out
 
 
 def list_presets() -> list[str]:
@@ -184,9 +263,12 @@ def from_dict(cls: type, data: Any, path: str = "") -> Any:
                               f"{' under ' + repr(path) if path else ''}: {', '.join(allowed)}")
         kwargs[k] = _coerce(hints[k], v, sub)
     try:
-        return cls(**kwargs)
+        obj = cls(**kwargs)
     except (TypeError, ValueError) as e:  # a dataclass __post_init__ rejecting a value
         raise ConfigError(f"{where}: {e}") from None
+    if bad := range_problems(obj, path, deep=False):  # nested tables were checked as they were built
+        raise ConfigError(f"config key {bad[0]}; set a value inside the interval")
+    return obj
 
 
 def _coerce(tp: Any, v: Any, path: str) -> Any:

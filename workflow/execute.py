@@ -70,6 +70,9 @@ class Outcome:
     duration_s: float = 0.0
     summary: dict | None = None
     error: str | None = None
+    """The stage's traceback, when it failed."""
+    message: str | None = None
+    """The exception's own line(s) (`Type: message`), when it failed."""
     waited: bool = False
     notes: list[str] = field(default_factory=list)
 
@@ -108,6 +111,14 @@ def _stage_traceback(exc: BaseException) -> str:
     return "".join(traceback.format_exception(type(exc), exc, tb))
 
 
+def _resume_notes(ckpt: Checkpointer) -> list[str]:
+    """What the stage's checkpoint load did: the step it resumed from and the files it skipped."""
+    notes = list(ckpt.skipped)
+    if ckpt.loaded_step is not None:
+        notes.append(f"resumed from checkpoint step {ckpt.loaded_step}")
+    return notes
+
+
 def setup_logging() -> None:
     """Stage loggers print INFO to stderr, in the CLI process and in workers alike."""
     root = logging.getLogger()
@@ -135,13 +146,10 @@ def _compute(store: Store, task: Task) -> Outcome:
               for name, v in task.inputs.items()}
     scratch = store.scratch_dir(task.key)
     scratch.mkdir(parents=True, exist_ok=True)
-    staging = store.new_staging()
+    staging = store.new_staging(task.key)
     metrics = MetricsWriter(scratch / METRICS, stage.name, task.partition,
                             metadata={"key": task.key, "label": task.label, "stage": stage.name})
     ckpt = Checkpointer(scratch, before_save=metrics.flush)
-    notes = []
-    if (resumed := ckpt.steps()):
-        notes.append(f"resuming: checkpoint step {resumed[0]} found in scratch")
     ctx = StageContext(out_dir=staging, scratch=scratch, metrics=metrics, device=_device(task.gpu),
                        log=logging.getLogger(f"dexforge.stage.{task.label}"), key=task.key,
                        partition=task.partition, checkpoint=ckpt, label=task.label)
@@ -158,8 +166,8 @@ def _compute(store: Store, task: Task) -> Outcome:
     except Exception as e:
         metrics.close()
         shutil.rmtree(staging, ignore_errors=True)
-        return Outcome(task.label, task.key, "failed", time.monotonic() - t0,
-                       error=_stage_traceback(e), notes=notes)
+        return Outcome(task.label, task.key, "failed", time.monotonic() - t0, error=_stage_traceback(e),
+                       message="".join(traceback.format_exception_only(e)).strip(), notes=_resume_notes(ckpt))
     if metrics.close():
         shutil.copyfile(scratch / METRICS, staging / METRICS)
         (staging / METRICS_SUMMARY).write_text(json.dumps(summarize(read_metrics(staging / METRICS)), indent=1))
@@ -169,11 +177,11 @@ def _compute(store: Store, task: Task) -> Outcome:
     store.publish(task.key, staging, {
         "stage": stage.name, "partition": task.partition, "label": task.label,
         "key_format": c["key_format"], "code_version": c["code_version"], "sources_hash": c["sources_hash"],
-        "params": c["params"],
-        "inputs": task.inputs, "started": started, "finished": now_iso(),
+        "params": c["params"], "inputs": task.inputs, "key_versions": c["versions"], "started": started,
+        "finished": now_iso(),
         "versions": package_versions(tuple(dict.fromkeys(DEFAULT_PACKAGES + stage.packages)), release_only=False),
         "duration_s": round(duration, 3), "host": socket.gethostname(), "device": _device_name(ctx.device),
         "python": sys.version.split()[0],
     })
     shutil.rmtree(scratch, ignore_errors=True)
-    return Outcome(task.label, task.key, "computed", duration, summary=summary, notes=notes)
+    return Outcome(task.label, task.key, "computed", duration, summary=summary, notes=_resume_notes(ckpt))

@@ -20,7 +20,8 @@ from concurrent.futures import FIRST_COMPLETED, Future, wait
 from typing import Any, Callable, Iterable
 
 from artifacts.runs import RunRecord, load_runs
-from artifacts.store import CorruptArtifactError, Store
+from artifacts.store import CorruptArtifactError, ReadOnlyStoreError, Store
+from workflow.config import ConfigError, range_problems
 from workflow.execute import Outcome, Task
 from workflow.keys import cache_key, explain_change, key_components
 from workflow.sources import SourceIndex
@@ -45,11 +46,12 @@ class UntilReached(Exception):
 
 
 class StageFailed(Exception):
-    """A stage raised; carries the stage's own traceback."""
+    """A stage raised; carries the stage's own traceback and the exception's own line(s)."""
 
-    def __init__(self, node: "Node", error: str):
+    def __init__(self, node: "Node", error: str, message: str = ""):
         self.node = node
         self.error = error
+        self.message = message
         super().__init__(f"stage {node.name} ({node.stage.name}, key {node.key[:12]}) failed:\n{error}")
 
 
@@ -96,7 +98,9 @@ class Graph:
 
     def __init__(self, store: Store, executor=None, *, status_only: bool = False,
                  force: Iterable[str] = (), from_: Iterable[str] = (), until: Iterable[str] = (),
-                 record: RunRecord | None = None, out: Callable[[str], None] | None = None):
+                 record: RunRecord | None = None, out: Callable[[str], None] | None = None,
+                 read_only: bool = False):
+        """`read_only`: the store cannot be written, so hits are used and a miss is an error."""
         from workflow.executors import SerialExecutor
 
         self.store = store
@@ -108,6 +112,7 @@ class Graph:
         self.until_hits: dict[str, Node] = {}
         """The first node each --until pattern matched."""
         self.record = record
+        self.read_only = read_only
         self.out = out or (lambda s: print(s, flush=True))
         self.nodes: list[Node] = []
         self._by_name: dict[str, Node] = {}
@@ -133,6 +138,8 @@ class Graph:
         partition = None if partition is None else str(partition)
         label = label or stage.name
         name = label if partition is None else f"{label}[{partition}]"
+        if bad := range_problems(params):
+            raise ConfigError(f"node {name}: params {bad[0]}; set a value inside the interval")
         if name in self._by_name:
             raise ValueError(f"node {name!r} is declared twice; a label (with its partition) must be unique")
         inputs = dict(inputs or {})
@@ -233,6 +240,10 @@ class Graph:
                     if self._cached(n):
                         self._hit(n)
                         continue
+                    if self.read_only:
+                        raise ReadOnlyStoreError(
+                            f"node {n.name} is not cached and the store {self.store.root} cannot be written, "
+                            f"so it cannot be computed; run against a writable store (--store DIR)")
                     fut = self._submit(n)
                     if fut.done():
                         failure = failure or self._finish(n, fut)
@@ -249,7 +260,10 @@ class Graph:
 
     def _resolve_status(self, targets: list[Node], todo: list[Node]) -> None:
         for n in todo:
-            if self._cached(n):
+            if self._cached(n) and (problems := self.store.verify(n.key)):
+                n.state = "pending"  # a corrupt hit is a miss: the next run must recompute it
+                self._line("corrupt", n, "; ".join(problems) + f" (recompute: --force {n.name})")
+            elif self._cached(n):
                 n.state = "hit"
                 n.summary = _read_summary(self.store, n.key)
                 self._line("hit", n)
@@ -297,7 +311,7 @@ class Graph:
         if o.state == "failed":
             self._line("FAILED", n, f"{o.duration_s:.1f} s")
             self._record(n, state="failed", duration_s=round(o.duration_s, 3), error=o.error)
-            return StageFailed(n, o.error or "")
+            return StageFailed(n, o.error or "", o.message or "")
         n.summary = o.summary
         self._done_keys.add(n.key)
         how = "done" if o.state == "computed" else "hit"

@@ -6,7 +6,7 @@ import sys
 from typing import Callable, Iterable
 
 from artifacts.runs import RunRecord
-from artifacts.store import CorruptArtifactError, Store
+from artifacts.store import CorruptArtifactError, ReadOnlyStoreError, Store
 from workflow.config import LoadedConfig
 from workflow.executors import SerialExecutor, make_executor
 from workflow.graph import Graph, Pending, StageFailed, UntilReached
@@ -35,14 +35,25 @@ def run_config(loaded: LoadedConfig, store: Store, *, executor: str = "serial", 
                out: Callable[[str], None] | None = None) -> int:
     """Build and resolve the pipeline; returns the exit code (0 ok, 1 a stage failed).
 
-    Status mode (`status_only`) runs nothing and writes no run record.
+    Status mode (`status_only`) runs nothing and writes no run record. Before anything runs, the
+    store's layout is made or checked (a StoreError names the path and the fix). A store that
+    cannot be written still serves its hits: the run goes on unrecorded, and a miss fails it.
     """
     out = out or (lambda s: print(s, flush=True))
-    record = None if status_only else RunRecord(store.runs_dir, loaded.name, list(tags), argv)
-    mode = "status" if status_only else f"run {record.run_id}"
+    read_only = False
+    if not status_only:
+        try:
+            store.prepare()
+        except ReadOnlyStoreError as e:
+            read_only = True
+            out(f"  warning: {e}: cached results are read, nothing can be computed, and this run is not "
+                f"recorded (gc will not know it used them)")
+    record = None if status_only or read_only else RunRecord(store.runs_dir, loaded.name, list(tags), argv)
+    mode = "status" if status_only else f"run {record.run_id}" if record else "run (unrecorded)"
     out(f"{mode}: config {loaded.name} (pipeline {loaded.pipeline}), store {store.root}")
-    ex = SerialExecutor() if status_only else make_executor(executor, jobs)
-    g = Graph(store, ex, status_only=status_only, force=force, from_=from_, until=until, record=record, out=out)
+    ex = SerialExecutor() if status_only or read_only else make_executor(executor, jobs)
+    g = Graph(store, ex, status_only=status_only, force=force, from_=from_, until=until, record=record, out=out,
+              read_only=read_only)
     try:
         try:
             _build(loaded, g, out)
@@ -50,7 +61,7 @@ def run_config(loaded: LoadedConfig, store: Store, *, executor: str = "serial", 
             g.flush()
             out(f"  expansion stops at {p.node.name}: its result is not cached, so the nodes "
                 f"that depend on it are not known yet (pending)")
-    except (StageFailed, CorruptArtifactError) as e:
+    except (StageFailed, CorruptArtifactError, ReadOnlyStoreError) as e:
         if record:
             record.finish("failed", error=str(e))
         print(f"error: {e}", file=sys.stderr, flush=True)

@@ -24,21 +24,30 @@ def register(sub) -> None:
 
 
 def _ls(args) -> int:
-    from artifacts.runs import load_runs
-    from artifacts.store import Store
+    import sys
+
+    from artifacts.runs import read_runs, shown_status
+    from artifacts.store import CorruptArtifactError, Store
 
     store = Store(args.store)
     if args.runs:
-        for r in load_runs(store.runs_dir):
+        runs, bad = read_runs(store.runs_dir)
+        for line in bad:
+            print(f"warning: {line}; left out", file=sys.stderr)
+        for r in runs:
             states: dict[str, int] = {}
-            for n in r.get("nodes", {}).values():
-                states[n.get("state")] = states.get(n.get("state"), 0) + 1
+            for n in r["nodes"].values():
+                states[str(n.get("state"))] = states.get(str(n.get("state")), 0) + 1
             counts = ", ".join(f"{v} {k}" for k, v in sorted(states.items()))
             tags = f" [{', '.join(r['tags'])}]" if r.get("tags") else ""
-            print(f"{r['run_id']}  {r.get('status', '?'):<9} {r.get('config')}{tags}  {counts}")
+            print(f"{r['run_id']}  {shown_status(r, store.runs_dir):<9} {r.get('config')}{tags}  {counts}")
         return 0
     for key in store.keys():
-        m = store.manifest(key) if store.has(key) else None
+        try:
+            m = store.manifest(key) if store.has(key) else None
+        except CorruptArtifactError as e:
+            print(f"{key[:12]}  (corrupt: {'; '.join(e.problems)})")
+            continue
         if m is None:
             print(f"{key[:12]}  (incomplete)")
             continue
@@ -60,7 +69,9 @@ def _show(args) -> int:
 def _print_tree(node: dict, prefix: str = "", last: bool = True, top: bool = True) -> None:
     branch = "" if top else ("└─ " if last else "├─ ")
     name = f"{node['name']}: " if "name" in node else ""
-    if node["present"]:
+    if node.get("corrupt"):
+        desc = f"(corrupt: {node['corrupt']})"
+    elif node["present"]:
         part = f"[{node['partition']}]" if node.get("partition") is not None else ""
         desc = f"{node['stage']}{part} ({node.get('label')})"
     else:

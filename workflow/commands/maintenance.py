@@ -14,11 +14,21 @@ def register(sub) -> None:
                    help="remove publish staging dirs in tmp/ older than S seconds (default 3600)")
     p.add_argument("--dry-run", action="store_true", help="list what would be deleted")
     p.set_defaults(func=_gc)
-    p = sub.add_parser("verify", help="check every artifact's files against its manifest checksums")
+    p = sub.add_parser("verify", help="check every artifact against its manifest (key and checksums), "
+                                      "and every checkpoint in scratch/ against its checksum")
     add_store_arg(p)
     p.add_argument("--delete", action="store_true",
-                   help="remove corrupt artifacts, so the next `workflow run` recomputes them")
+                   help="remove corrupt artifacts and checkpoints, so the next `workflow run` recomputes them")
     p.set_defaults(func=_verify)
+
+
+def _label(store, key: str) -> str:
+    """`label[partition]` of an artifact for messages, read without trusting the manifest."""
+    from artifacts.manifest import read_manifest
+
+    m = read_manifest(store.object_dir(key)) or {}
+    label = str(m.get("label") or "?")
+    return label + (f"[{m['partition']}]" if m.get("partition") is not None else "")
 
 
 def _gc(args) -> int:
@@ -27,43 +37,56 @@ def _gc(args) -> int:
     from artifacts.gc import apply_gc, plan_gc
     from artifacts.store import Store
 
-    store = Store(args.store)
-    try:
-        plan = plan_gc(store, args.keep_last, args.keep_tag, args.tmp_age)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
+    if args.tmp_age < 0:
+        print(f"error: --tmp-age {args.tmp_age}: give an age in seconds >= 0", file=sys.stderr)
         return 2
+    store = Store(args.store)
+    plan = plan_gc(store, args.keep_last, args.keep_tag, args.tmp_age)  # GcRefused: one line, rc 2
     verb = "would delete" if args.dry_run else "deleting"
     print(f"keeping {len(plan.kept_keys & set(store.keys()))} artifacts referenced by "
           f"{len(plan.kept_runs)} runs; {verb} {len(plan.delete_keys)} artifacts, "
           f"{len(plan.delete_scratch)} scratch dirs, {len(plan.delete_tmp)} tmp entries")
     for k in plan.delete_keys:
-        m = store.manifest(k) if store.has(k) else {}
-        print(f"  {verb} {k[:12]} {m.get('stage', '(incomplete)')} {m.get('label', '')}")
+        print(f"  {verb} {k[:12]} {_label(store, k)}")
     if not args.dry_run:
-        apply_gc(store, plan)
+        for k in apply_gc(store, plan):
+            print(f"  kept {k[:12]}: a stage started computing it meanwhile")
     return 0
 
 
 def _verify(args) -> int:
-    from artifacts.store import Store
+    from artifacts.checkpoint import Checkpointer, checkpoint_problem, sidecar
+    from artifacts.store import KEY, Store
 
     store = Store(args.store)
-    corrupt = 0
-    total = 0
+    store.require()  # a path with no store is an error, not "0 artifacts checked"
+    corrupt = total = 0
     for key in store.keys():
         total += 1
-        problems = store.verify(key)
-        if problems:
+        if problems := store.verify(key):
             corrupt += 1
-            m = store.manifest(key) if store.has(key) else {}
-            label = m.get("label") or "?"
-            label += f"[{m['partition']}]" if m.get("partition") is not None else ""
-            print(f"corrupt {key} ({label}): " + "; ".join(problems))
+            print(f"corrupt {key} ({_label(store, key)}): " + "; ".join(problems))
             if args.delete:
-                store.delete(key)
-                print(f"  deleted {key[:12]}; the next `workflow run` recomputes it")
-    print(f"{total} artifacts checked, {corrupt} corrupt")
+                done = store.delete(key)
+                print(f"  deleted {key[:12]}; the next `workflow run` recomputes it" if done else
+                      f"  kept {key[:12]}: a stage is computing it now")
+    checkpoints = 0
+    if store.scratch_root.is_dir():
+        for d in sorted(store.scratch_root.iterdir()):
+            if not (KEY.fullmatch(d.name) and d.is_dir()) or store.is_running(d.name):
+                continue  # a running stage's checkpoints are being written
+            ck = Checkpointer(d)
+            checkpoints += len(ck.steps())
+            for step in ck.steps():
+                if (problem := checkpoint_problem(ck.path(step))) is None:
+                    continue
+                corrupt += 1
+                print(f"corrupt checkpoint {ck.path(step)}: {problem}")
+                if args.delete:
+                    ck.path(step).unlink(missing_ok=True)
+                    sidecar(ck.path(step)).unlink(missing_ok=True)
+                    print("  deleted; a resumed stage starts from the checkpoint before it")
+    print(f"{total} artifacts and {checkpoints} checkpoints checked, {corrupt} corrupt")
     if corrupt and not args.delete:
         print("fix: `workflow verify --delete` (then `workflow run CONFIG` recomputes them), "
               "or `workflow run CONFIG --force STAGE`")
