@@ -1,4 +1,4 @@
-"""Results tab: the Markdown tables of the report stage's artifacts."""
+"""Results tab: the report stage's Markdown files, with the images inside the artifact."""
 
 from __future__ import annotations
 
@@ -35,5 +35,6 @@ class ResultsTab:
         for path in sorted(folder.rglob("*.md")):
             if path.is_symlink() or path.stat().st_size > MAX_BYTES:
                 continue
-            parts.append(f"#### {md.text(path.relative_to(folder))}\n\n{md.text(path.read_text(errors='replace'))}")
+            parts.append(f"#### {md.text(path.relative_to(folder))}\n\n"
+                         + md.document(path.read_text(errors="replace"), folder))
         self.body.content = "\n\n".join(parts) or f"Report `{key[:12]}` has no Markdown files."

@@ -39,8 +39,10 @@ class RunsTab:
     def refresh(self) -> None:
         """Re-read the run records. The selection follows the newest run while it is on the
         newest; a run picked by hand stays selected."""
+        problems = list(self.view.run_problems)
         runs = self.view.runs()
-        if self.runs is not None and _fingerprint(runs) == _fingerprint(self.runs):
+        if self.runs is not None and _fingerprint(runs) == _fingerprint(self.runs) \
+                and problems == self.view.run_problems:
             return
         follow = not self.runs or self.run_select.value == self.runs[0].run_id
         self.runs = runs
@@ -51,7 +53,7 @@ class RunsTab:
     def _show_run(self) -> None:
         run = self.selected
         if run is None:
-            self.header.content = f"No runs in the store `{md.text(self.view.root)}` (runs/*.json)."
+            self.header.content = f"No runs in the store {md.text(self.view.root)} ({md.text('runs/*.json')})." + self._left_out()
             self.nodes_md.content = self.manifest_md.content = self.config_md.content = ""
             self.node_select.options = [NONE]
             self.on_run(None)
@@ -65,7 +67,7 @@ class RunsTab:
             f" · tags {md.text(', '.join(map(str, rec.get('tags', []))) or '–')}"
             f" · status **{md.text(run.status)}** · started {md.text(run.started)}"
             f" · finished {md.text(rec.get('finished', '–'))}  \n"
-            + " · ".join(f"{k}: {v}" for k, v in sorted(counts.items()))
+            + " · ".join(f"{k}: {v}" for k, v in sorted(counts.items())) + self._left_out()
         )
         self.nodes_md.content = md.table(
             ["node", "state", "why", "key", "duration"],
@@ -77,6 +79,11 @@ class RunsTab:
         labels = [_node_name(n) for n in run.nodes]
         set_options(self.node_select, labels, self._show_manifest)
         self.on_run(run)
+
+    def _left_out(self) -> str:
+        """A note naming the run records that cannot be read, if any."""
+        bad = self.view.run_problems
+        return ("  \n**Left out:** " + "; ".join(md.text(b) for b in bad)) if bad else ""
 
     def _show_manifest(self) -> None:
         run = self.selected

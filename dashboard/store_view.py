@@ -12,8 +12,8 @@ from datetime import datetime
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from artifacts.manifest import MANIFEST, read_manifest
-from artifacts.runs import load_runs, run_is_live
+from artifacts.manifest import MANIFEST, manifest_problems, read_manifest
+from artifacts.runs import read_runs, run_is_live
 from artifacts.store import Store
 
 _KEY = re.compile(r"^[0-9a-f]{16,128}$")
@@ -28,7 +28,7 @@ class NodeStatus:
     partition: str | None
     key: str
     state: str
-    """cached | running | failed | stale | pending."""
+    """cached | running | failed | corrupt | stale | pending."""
     why: str
     duration_s: float | None
     started: float = float("inf")
@@ -59,6 +59,8 @@ class StoreView:
         self.store = Store(root)
         self.root = self.store.root
         self._manifests: dict[str, tuple[int, dict | None]] = {}
+        self.run_problems: list[str] = []
+        """One line per run record the last `runs()` left out (unreadable or malformed)."""
 
     # --- artifacts -------------------------------------------------------------------------
     def object_dir(self, key: str) -> Path:
@@ -66,7 +68,8 @@ class StoreView:
         return self.store.object_dir(key)
 
     def manifest(self, key: str) -> dict | None:
-        """The artifact's manifest, or None when it is not (yet) published.
+        """The artifact's manifest, or None when it is not (yet) published or cannot be trusted
+        (malformed, or edited so that it no longer hashes to its key).
 
         Cached by the manifest file's mtime: polling a large store re-reads only what changed.
         """
@@ -78,7 +81,8 @@ class StoreView:
             return None
         cached = self._manifests.get(key)
         if cached is None or cached[0] != stamp:
-            cached = self._manifests[key] = (stamp, read_manifest(folder))
+            m = read_manifest(folder)
+            cached = self._manifests[key] = (stamp, m if m is not None and not manifest_problems(m, key) else None)
         return cached[1]
 
     def summary(self, key: str) -> dict | None:
@@ -107,14 +111,13 @@ class StoreView:
     def runs(self) -> list[RunInfo]:
         """Every run record, newest first, each node with its current state."""
         runs = []
-        for record in reversed(load_runs(self.store.runs_dir)):
-            run = RunInfo(run_id=str(record.get("run_id", "?")), record=record)
-            if record.get("status") == "running" and not run_is_live(record):
+        records, self.run_problems = read_runs(self.store.runs_dir)
+        for record in reversed(records):
+            run = RunInfo(run_id=record["run_id"], record=record)
+            if record.get("status") == "running" and not run_is_live(record, self.store.runs_dir):
                 run.record = dict(record, status="interrupted (its process is gone)")
-            nodes = record.get("nodes", {})
-            if isinstance(nodes, dict):
-                run.nodes = sorted((self._node_status(label, n) for label, n in nodes.items()
-                                    if isinstance(n, dict)), key=lambda n: (n.started, n.label))
+            run.nodes = sorted((self._node_status(label, n) for label, n in record["nodes"].items()),
+                               key=lambda n: (n.started, n.label))
             runs.append(run)
         return runs
 
@@ -133,6 +136,8 @@ class StoreView:
                 "computed in this run" if recorded == "computed" else "cache hit")
             if duration in (None, 0.0):
                 duration = manifest.get("duration_s")
+        elif valid and self.store.has(key):
+            state, why = "corrupt", "its manifest.json is malformed or was edited (see `workflow verify`)"
         elif recorded in ("failed", "running"):
             state = "failed"
             why = str(node.get("error") or "") or ("its run stopped before it finished"
