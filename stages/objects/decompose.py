@@ -1,14 +1,17 @@
 """Convex decomposition of imported meshes with CoACD, cached by content.
 
 The cache is a pure memo: an entry is keyed by the sha256 of the mesh's vertex/face bytes, the
-CoACD parameters and CoACD's version, so a hit returns exactly what a fresh run would.
+CoACD parameters and CoACD's version, so a hit returns exactly what a fresh run would. An entry
+that does not read back as pieces (a torn or corrupt file) is recomputed and rewritten.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
+import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -16,6 +19,8 @@ import numpy as np
 
 from .artifact import save_npz
 from .geometry import MAX_PIECE_VERTICES, Mesh, convex_hull
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -54,15 +59,29 @@ def _has_volume(points) -> bool:
     return len(p) >= 4 and np.linalg.matrix_rank(p[1:] - p[0], tol=1e-9) == 3
 
 
+def _read_cached(path: Path) -> list[Mesh]:
+    """The pieces of a cache entry; ValueError when the file does not hold valid pieces."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            pts, off = np.asarray(z["points"], np.float64), np.asarray(z["offsets"], np.int64)
+    except (OSError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        raise ValueError(f"{type(e).__name__}: {e}") from None
+    if (pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)) or off.ndim != 1 or len(off) < 2
+            or off[0] != 0 or off[-1] != len(pts) or np.any(np.diff(off) < 4)):
+        raise ValueError("its points/offsets arrays do not describe convex pieces")
+    return [convex_hull(pts[off[i]:off[i + 1]]) for i in range(len(off) - 1)]
+
+
 def decompose(mesh: Mesh, params: CoacdParams, cache_dir: Path | None = None) -> tuple[list[Mesh], bool]:
     """Convex pieces of `mesh` (outward-wound hulls, <= MAX_PIECE_VERTICES vertices each), and
     whether they came from the cache."""
     cache_dir = default_cache_dir() if cache_dir is None else Path(cache_dir)
     path = cache_dir / f"{_key(mesh, params)}.npz"
     if path.is_file():
-        with np.load(path) as z:
-            pts, off = z["points"], z["offsets"]
-        return [convex_hull(pts[off[i]:off[i + 1]]) for i in range(len(off) - 1)], True
+        try:
+            return _read_cached(path), True
+        except ValueError as e:
+            log.warning("CoACD cache entry %s is corrupt (%s); recomputing it", path, e)
     import coacd
     coacd.set_log_level("error")
     parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh[0], np.float64), np.asarray(mesh[1], np.int32)),

@@ -1,7 +1,8 @@
 """Mesh-folder import: a directory of OBJ/STL/PLY/GLB files (category = sub-folder) becomes
 dataset objects. Each file is loaded, repaired where trimesh can, normalised to the unit
 sphere, convex-decomposed (CoACD, cached), then scaled. A file that cannot be used is
-skipped with its reason; the import goes on."""
+skipped with its reason; the import goes on. Links are read only where they point inside the
+folder: a link out of it (or to a directory) is refused and named, never followed."""
 
 from __future__ import annotations
 
@@ -19,21 +20,47 @@ from .geometry import Mesh, normaliser, union
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off")
 
 
-def mesh_files(folder: Path) -> list[Path]:
-    """Mesh files under `folder`, sorted by relative path; raises if the folder does not exist."""
+def _scan(folder: Path) -> tuple[list[Path], list[tuple[str, str]]]:
+    """Mesh files under `folder` (sorted by relative path), and `(relpath, reason)` of the links
+    refused: a mesh-named link out of the folder, or a link to a directory (rglob does not follow
+    those, so their files would be missed without a word). Raises if the folder does not exist."""
     folder = Path(folder)
     if not folder.is_dir():
         raise FileNotFoundError(f"mesh folder {folder} does not exist or is not a directory")
-    return sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
+    real = folder.resolve()
+    files, refused = [], []
+    for p in sorted(folder.rglob("*")):
+        rel = p.relative_to(folder).as_posix()
+        if p.is_symlink() and p.is_dir():
+            refused.append((rel, "a link to a directory: not followed (copy or link its files in)"))
+        elif p.suffix.lower() in MESH_SUFFIXES and p.is_file():
+            if p.resolve().is_relative_to(real):
+                files.append(p)
+            else:
+                refused.append((rel, f"a link out of the folder (to {p.resolve()}): refused, not read"))
+    return files, refused
+
+
+def mesh_files(folder: Path) -> list[Path]:
+    """Mesh files under `folder` that may be read (links out of it left out), sorted."""
+    return _scan(folder)[0]
+
+
+def refused_links(folder: Path) -> list[tuple[str, str]]:
+    """`(relpath, reason)` of the links under `folder` the import refuses to follow."""
+    return _scan(folder)[1]
 
 
 def folder_hash(folder: Path) -> str:
-    """sha256 over the relative paths and bytes of the folder's mesh files (the cache key of a
-    folder-sourced dataset must change when any file does)."""
+    """sha256 over the relative paths and bytes of the folder's mesh files, and the paths of the
+    links it refuses (the cache key of a folder-sourced dataset must change when any file does)."""
     h = hashlib.sha256()
-    for p in mesh_files(folder):
+    files, refused = _scan(folder)
+    for p in files:
         h.update(p.relative_to(folder).as_posix().encode() + b"\0")
         h.update(hashlib.sha256(p.read_bytes()).digest())
+    for rel, _reason in refused:
+        h.update(b"refused\0" + rel.encode() + b"\0")
     return h.hexdigest()
 
 

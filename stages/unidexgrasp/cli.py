@@ -1,9 +1,12 @@
 """`workflow import-meshes DIR [--name NAME]`: a mesh folder becomes a cached dataset artifact
-(the `dataset` stage with source "folder"); prints what was imported and what was skipped, why."""
+(the `dataset` stage with source "folder"); prints what was imported and what was skipped, why.
+The import is recorded as a run (`runs/<run_id>.json`, tagged with `--tag`), so `workflow gc`
+keeps the dataset like any other run's result."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 
@@ -21,22 +24,46 @@ def register(sub) -> None:
     p.add_argument("--unseen", nargs="*", default=[], metavar="CATEGORY",
                    help="categories (sub-folders) whose meshes all go to test_unseen")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--tag", action="append", default=[], metavar="T",
+                   help="tag the import's run record (`workflow gc --keep-tag T` keeps the dataset)")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
+    from artifacts.runs import RunRecord
     from artifacts.store import Store
+    from stages.objects.importer import MESH_SUFFIXES, mesh_files, refused_links
     from stages.unidexgrasp.dataset import DatasetParams, dataset_stage, with_folder_hash
-    from workflow.graph import Graph
+    from workflow.graph import Graph, StageFailed
 
     folder = args.folder.resolve()
+    if not folder.is_dir():
+        print(f"error: mesh folder {args.folder} does not exist or is not a directory", file=sys.stderr)
+        return 2
+    if not mesh_files(folder):
+        print(f"error: no readable mesh file ({', '.join(MESH_SUFFIXES)}) under {args.folder}", file=sys.stderr)
+        for rel, reason in refused_links(folder):
+            print(f"  skipped  {rel}: {reason}", file=sys.stderr)
+        return 2
     params = with_folder_hash(DatasetParams(source="folder", folder=str(folder), seed=args.seed,
                                             scales_per_mesh=args.scales_per_mesh,
                                             folder_test_seen_fraction=args.test_seen_fraction,
                                             folder_unseen_categories=tuple(args.unseen)))
-    g = Graph(Store(args.store))
-    node = g.node(dataset_stage, params, label=args.name or f"import.{folder.name}")
-    summary = g.result(node)
+    store = Store(args.store)
+    store.prepare()
+    record = RunRecord(store.runs_dir, f"import-meshes {folder}", args.tag, args.argv)
+    g = Graph(store, record=record)
+    try:
+        node = g.node(dataset_stage, params, label=args.name or f"import.{folder.name}")
+        summary = g.result(node)
+    except StageFailed as e:
+        record.finish("failed", error=e.error)
+        print(f"error: {e.message}", file=sys.stderr)
+        return 1
+    except BaseException as e:
+        record.finish("failed", error=repr(e))
+        raise
+    record.finish("complete")
     report = summary["import"]
     print(f"dataset {node.key[:12]} ({node.label}): {summary['n_objects']} objects from {report['imported']} of "
           f"{report['files']} files; splits {summary['splits']}")
@@ -46,4 +73,4 @@ def main(args: argparse.Namespace) -> int:
         print(f"  skipped  {s['file']}: {s['reason']}")
     if report["skipped"]:
         print(f"{len(report['skipped'])} file(s) skipped")
-    return 0 if summary["n_objects"] else 1
+    return 0
