@@ -11,20 +11,22 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from workflow.config import bounded
+
 
 @dataclass
 class KMeansConfig:
-    k: int = 20
+    k: int = bounded(20, "[1, inf)")
     """Number of clusters."""
-    n_init: int = 4
+    n_init: int = bounded(4, "[1, inf)")
     """Restarts from independent k-means++ seeds; the lowest inertia wins."""
-    max_iter: int = 300
+    max_iter: int = bounded(300, "[1, inf)")
     """Lloyd iterations per restart at most."""
-    tol: float = 1e-4
+    tol: float = bounded(1e-4, "[0, inf)")
     """Stop when the squared centre shift falls below tol x the mean feature variance (as scikit-learn)."""
-    chunk: int = 65536
+    chunk: int = bounded(65536, "[1, inf)")
     """Rows per distance block (bounds memory at chunk x k floats)."""
-    seed: int = 0
+    seed: int = bounded(0, "[0, inf)")
     """Seed of the restarts' generator."""
 
 

@@ -14,34 +14,36 @@ from typing import Callable, Iterable
 import torch
 from torch import Tensor, nn
 
+from workflow.config import bounded
+
 
 @dataclass
 class AutoencoderConfig:
-    num_points: int = 1024
+    num_points: int = bounded(1024, "[1, inf)")
     """Points per decoded cloud."""
-    encoder_hidden: tuple[int, ...] = (1024, 512)
+    encoder_hidden: tuple[int, ...] = bounded((1024, 512), "[1, inf)")
     """Per-point MLP widths before the latent layer (paper: 1024-512-64)."""
-    latent_dim: int = 64
+    latent_dim: int = bounded(64, "[1, inf)")
     """Size of z."""
-    decoder_hidden: tuple[int, ...] = (256, 256)
+    decoder_hidden: tuple[int, ...] = bounded((256, 256), "[1, inf)")
     """Decoder MLP widths."""
 
 
 @dataclass
 class AETrainConfig:
-    epochs: int = 200
+    epochs: int = bounded(200, "[1, inf)")
     """Passes over the training clouds."""
-    batch_size: int = 32
+    batch_size: int = bounded(32, "[1, inf)")
     """Clouds per step (reference: 32)."""
-    lr: float = 5e-4
+    lr: float = bounded(5e-4, "(0, inf)")
     """Adam learning rate (reference), cosine-annealed to lr_min."""
-    lr_min: float = 1e-7
+    lr_min: float = bounded(1e-7, "[0, inf)")
     """Final learning rate."""
-    weight_decay: float = 1e-5
+    weight_decay: float = bounded(1e-5, "[0, inf)")
     """Adam weight decay (reference)."""
-    jitter: float = 0.01
+    jitter: float = bounded(0.01, "[0, inf)")
     """Std (unit-sphere units) of Gaussian noise added to input points (reference augmentation)."""
-    seed: int = 0
+    seed: int = bounded(0, "[0, inf)")
     """Shuffling/augmentation seed."""
 
 

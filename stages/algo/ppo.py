@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from workflow.config import bounded
+
 from .actor_critic import ActorCritic
 from .learner import OnPolicyConfig, OnPolicyLearner
 from .rollout import Rollout
@@ -21,17 +23,17 @@ from .vecenv import VecEnv
 class PPOConfig(OnPolicyConfig):
     """OnPolicyConfig (rollout, passes, lr 3e-4, discount, value weight, clip norm) plus PPO's own."""
 
-    clip: float = 0.2
+    clip: float = bounded(0.2, "(0, inf)")
     """Surrogate ratio clip."""
     schedule: str = "adaptive"
     """"adaptive" (KL-driven lr) or "fixed"."""
-    desired_kl: float = 0.016
+    desired_kl: float = bounded(0.016, "(0, inf)")
     """Target KL per minibatch for the adaptive schedule: lr /1.5 above 2x, x1.5 below 0.5x."""
-    lr_min: float = 1e-5
+    lr_min: float = bounded(1e-5, "(0, inf)")
     """Lower bound of the adaptive lr."""
-    lr_max: float = 1e-2
+    lr_max: float = bounded(1e-2, "(0, inf)")
     """Upper bound of the adaptive lr."""
-    entropy_coef: float = 0.0
+    entropy_coef: float = bounded(0.0, "[0, inf)")
     """Entropy bonus (paper: 0)."""
     clip_value_loss: bool = False
     """Clip the value update like the ratio (reference: off)."""

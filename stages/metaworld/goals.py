@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stages.metaworld.env import benchmark_goals
+from workflow.config import bounded
 from workflow.stage import Stage
 
 VERSIONS = "metaworld==3.0.0"
@@ -20,7 +21,7 @@ VERSIONS = "metaworld==3.0.0"
 class GoalParams:
     benchmark: str = "MT10"
     """"MT10" or "MT50"."""
-    seed: int = 0
+    seed: int = bounded(0, "[0, inf)")
     """Meta-World's benchmark seed (fixes the 50 goals of every task)."""
 
 

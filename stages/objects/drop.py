@@ -17,22 +17,23 @@ from newton.solvers import SolverMuJoCo
 from sim.constants import TABLE_HALF_EXTENTS, TABLE_TOP_Z
 from sim.solver import mujoco_solver
 from stages.objects.artifact import Dataset
+from workflow.config import bounded
 
 
 @dataclass
 class DropSim:
     """Physics settings of the drop worlds."""
-    dt: float = 1.0 / 240.0
+    dt: float = bounded(1.0 / 240.0, "(0, inf)")
     """Physics step, seconds."""
-    friction: float = 1.0
+    friction: float = bounded(1.0, "[0, inf)")
     """Object and table friction coefficient."""
-    torsional_friction: float = 0.01
+    torsional_friction: float = bounded(0.01, "[0, inf)")
     """Torsional friction (condim 4), stops objects spinning in place."""
-    contacts_per_world: int = 128
+    contacts_per_world: int = bounded(128, "[1, inf)")
     """Rigid contact capacity per world (an object of many pieces lying flat needs ~4 per piece)."""
-    iterations: int = 30
+    iterations: int = bounded(30, "[1, inf)")
     """MuJoCo solver iterations."""
-    gap: float = 0.005
+    gap: float = bounded(0.005, "[0, inf)")
     """Speculative contact gap, metres."""
 
 

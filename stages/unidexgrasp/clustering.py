@@ -16,6 +16,7 @@ import torch
 
 from stages.algo.kmeans import KMeansConfig, assign, kmeans
 from stages.unidexgrasp.tasks import features_of, sample_arrays
+from workflow.config import bounded
 from workflow.stage import Stage
 
 METHODS = ("geo", "random", "category")
@@ -25,13 +26,13 @@ METHODS = ("geo", "random", "category")
 class ClusteringParams:
     """How the task space is split among specialists."""
 
-    n_clusters: int = 20
+    n_clusters: int = bounded(20, "[1, inf)")
     """Number of clusters / specialists (paper: N_clu = 20)."""
     method: str = "geo"
     """"geo" (K-Means over the features, paper), "random", or "category" (ablations)."""
-    n_init: int = 4
+    n_init: int = bounded(4, "[1, inf)")
     """K-Means restarts."""
-    seed: int = 0
+    seed: int = bounded(0, "[0, inf)")
     """K-Means / random-assignment seed."""
 
     def __post_init__(self):

@@ -14,20 +14,21 @@ from sim.hand_mjcf import HandConfig
 from sim.objects import ObjectSet, TaskTable
 from sim.pointcloud import CloudConfig
 from stages.unidexgrasp.tasks import object_set
+from workflow.config import bounded
 
 @dataclass
 class EnvParams:
     """The environment settings a stage chooses (the rest are sim.env.EnvConfig's defaults)."""
 
-    num_worlds: int = 64
+    num_worlds: int = bounded(64, "[1, inf)")
     """Parallel worlds."""
-    substeps: int = 4
+    substeps: int = bounded(4, "[2, inf)")
     """Physics substeps per 60 Hz control step (even)."""
-    solver_iterations: int = 30
+    solver_iterations: int = bounded(30, "[1, inf)")
     """SolverMuJoCo iterations."""
-    episode_length: int = 200
+    episode_length: int = bounded(200, "[1, inf)")
     """Control steps per episode (paper: 200)."""
-    cloud_resolution: int = CAMERA_RESOLUTION
+    cloud_resolution: int = bounded(CAMERA_RESOLUTION, "[1, inf)")
     """Pixels per side of each fixed camera's image when the stage renders point clouds (paper: 256)."""
     hand: HandConfig = field(default_factory=HandConfig)
     """The hand (default: the built-in one); a pipeline's top-level `[env.hand]` sets every stage's."""

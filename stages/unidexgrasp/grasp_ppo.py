@@ -19,15 +19,16 @@ from stages.algo.training import train_resumable
 from stages.algo.vecenv import obs_dims
 from stages.unidexgrasp.envs import EnvParams, make_env
 from stages.unidexgrasp.tasks import features_of, task_table
+from workflow.config import bounded
 from workflow.stage import Stage
 
 @dataclass
 class PolicyParams:
     """A new state policy's network (the paper's sizes by default)."""
 
-    hidden: tuple[int, ...] = (1024, 1024, 512, 512)
+    hidden: tuple[int, ...] = bounded((1024, 1024, 512, 512), "[1, inf)")
     """Actor and critic MLP widths."""
-    init_std: float = 0.8
+    init_std: float = bounded(0.8, "(0, inf)")
     """Initial action std."""
     normalize_obs: bool = True
     """Running mean/std input normalisation (the reference had none: a deviation, see docs)."""
@@ -37,9 +38,9 @@ class PolicyParams:
 class GraspPPOParams:
     """PPO fine-tuning on a task subset."""
 
-    iterations: int = 200
+    iterations: int = bounded(200, "[1, inf)")
     """PPO iterations (each num_worlds x ppo.num_steps env steps)."""
-    checkpoint_every: int = 10
+    checkpoint_every: int = bounded(10, "[1, inf)")
     """Iterations between resumable checkpoints."""
     env: EnvParams = field(default_factory=EnvParams)
     """Environment size and options."""
@@ -50,7 +51,7 @@ class GraspPPOParams:
     freeze_backbone: bool = True
     """Vision policies: keep the point-cloud backbone and the state normaliser feeding it frozen while
     fine-tuning (paper)."""
-    seed: int = 0
+    seed: int = bounded(0, "[0, inf)")
     """Torch and environment seed."""
 
 
@@ -58,7 +59,7 @@ class GraspPPOParams:
 class LevelParams(GraspPPOParams):
     """PPO on one GeoCurriculum level."""
 
-    level: int = 0
+    level: int = bounded(0, "[0, inf)")
     """Curriculum level index (0 = the single most central task)."""
 
 

@@ -15,6 +15,7 @@ import torch
 from stages.algo.actor_critic import load_policy
 from stages.unidexgrasp.autoencoder import CLOUD_SCALE, load_autoencoder
 from stages.unidexgrasp.tasks import sample_arrays
+from workflow.config import bounded
 from workflow.stage import Stage
 
 
@@ -24,7 +25,7 @@ class FeatureParams:
 
     source: str = "autoencoder"
     """"autoencoder" (input `encoder` is an autoencoder artifact) or "policy" (a vision policy)."""
-    batch_size: int = 256
+    batch_size: int = bounded(256, "[1, inf)")
     """Clouds per forward pass."""
 
     def __post_init__(self):
