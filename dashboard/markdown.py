@@ -59,17 +59,20 @@ def _inline_image(alt: str, url: str, root: Path) -> str:
     if inside and path.suffix.lower() in MIME and path.stat().st_size <= MAX_IMAGE_BYTES:
         data = base64.b64encode(path.read_bytes()).decode()
         return f"![{html.escape(alt, quote=False)}](data:{MIME[path.suffix.lower()]};base64,{data})"
-    return text(f"(image {url} not shown: only image files inside this artifact are)")
+    return text(f"[image {url} not shown: only image files inside this artifact are]")
 
 
 def document(markdown: str, root: Path) -> str:
     """A Markdown file of the artifact at `root`, shown as Markdown: raw HTML escaped, and each
     image inlined only when it is an image file inside `root` (a path, never a URL)."""
+    def rest(part: str) -> str:  # no image syntax may form across what is inserted between parts
+        return html.escape(part, quote=False).replace("![", "!\\[")
+
     out, pos = [], 0
     for m in _IMAGE.finditer(markdown):
-        out += [html.escape(markdown[pos:m.start()], quote=False), _inline_image(m.group(1), m.group(2), root)]
+        out += [rest(markdown[pos:m.start()]), _inline_image(m.group(1), m.group(2), root)]
         pos = m.end()
-    out.append(html.escape(markdown[pos:], quote=False))
+    out.append(rest(markdown[pos:]))
     return "".join(out)
 
 

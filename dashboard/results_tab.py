@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import threading
+import warnings
+
 import viser
 
 from dashboard import markdown as md
@@ -37,4 +39,6 @@ class ResultsTab:
                 continue
             parts.append(f"#### {md.text(path.relative_to(folder))}\n\n"
                          + md.document(path.read_text(errors="replace"), folder))
-        self.body.content = "\n\n".join(parts) or f"Report `{key[:12]}` has no Markdown files."
+        with warnings.catch_warnings():  # every image is a data: URL (md.document); viser warns for any
+            warnings.filterwarnings("ignore", message="No `image_root` provided")
+            self.body.content = "\n\n".join(parts) or f"Report `{key[:12]}` has no Markdown files."

@@ -1,4 +1,5 @@
-"""Helpers to run the `workflow` CLI on the toy pipeline, in-process or as a subprocess."""
+"""Helpers to run the `workflow` CLI on the toy pipeline, in-process or as a subprocess, and to find
+its nodes' keys."""
 
 from __future__ import annotations
 
@@ -63,3 +64,18 @@ def run_labels(log: Path) -> Counter:
 def last_run(store: Path) -> dict:
     runs = sorted((store / "runs").glob("*.json"), key=lambda p: json.loads(p.read_text())["started_unix"])
     return json.loads(runs[-1].read_text())
+
+
+def node_keys(cfg: Path, store: Path) -> dict[str, str]:
+    """`{node name: key}` of a toy config as far as it can be declared (resolved from the cache only)."""
+    from artifacts.store import Store
+    from workflow.config import load_config
+    from workflow.graph import Graph, Pending
+
+    loaded = load_config(str(cfg))
+    g = Graph(Store(store), status_only=True, out=lambda s: None)
+    try:
+        loaded.build(loaded.cfg, g)
+    except Pending:
+        pass
+    return {n.name: n.key for n in g.nodes}

@@ -1,0 +1,443 @@
+"""Faults a careless or hostile user can cause in a store, the CLI, the importer and the dashboard
+(issue 21): each must lose nothing, fake nothing, and end in one line naming the problem and the fix.
+
+Every test builds its fault on a small toy store (tests/toy/pipeline.py)."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import os
+import re
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+import torch
+import trimesh
+from toy.harness import env, executions, last_run, node_keys, popen, write_config
+
+from artifacts.checkpoint import Checkpointer
+from artifacts.store import Store
+from workflow.cli import main
+
+VISER_IMAGE = re.compile(r"\!\[([^]]*)\]\(([^]]*)\)")
+"""The pattern viser inlines as an image read from the server's disk."""
+
+
+@pytest.fixture
+def toy(tmp_path, monkeypatch):
+    monkeypatch.setenv("TOY_EXEC_LOG", str(tmp_path / "exec.log"))
+    monkeypatch.setenv("DEXFORGE_COACD_CACHE", str(tmp_path / "coacd"))
+    store = tmp_path / "store"
+    return SimpleNamespace(
+        tmp=tmp_path, store=store, log=tmp_path / "exec.log",
+        cfg=write_config(tmp_path / "toy.toml", with_train=False, max_iterations=1),
+        other=write_config(tmp_path / "other.toml", with_train=False, max_iterations=1, power={"power": 3}),
+        wf=lambda *a: main([*a, "--store", str(store)]))
+
+
+def _files(root: Path) -> list[str]:
+    return sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file())
+
+
+def _one_error(capsys, *words: str) -> str:
+    """The captured stderr: one `error:` line holding `words` (and never a traceback)."""
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert "Traceback" not in err and len(lines) == 1 and lines[0].startswith("error: "), err
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    return lines[0]
+
+
+def _wait_for(pred, timeout: float = 60.0) -> None:
+    t0 = time.monotonic()
+    while not pred():
+        assert time.monotonic() - t0 < timeout, "timed out"
+        time.sleep(0.05)
+
+
+# ---- gc --------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("n", ["0", "-2"])
+def test_gc_refuses_keep_last_below_one(toy, capsys, n):
+    """`gc --keep-last 0` (or a negative N) deletes nothing and says N must be >= 1."""
+    assert toy.wf("run", str(toy.cfg)) == 0
+    before = _files(toy.store / "objects")
+    capsys.readouterr()
+    assert toy.wf("gc", "--keep-last", n) == 2
+    _one_error(capsys, f"--keep-last {n}", ">= 1")
+    assert _files(toy.store / "objects") == before
+
+
+def test_gc_refuses_a_tag_no_run_carries(toy, capsys):
+    """A mistyped `--keep-tag` would keep nothing: gc refuses and lists the tags there are."""
+    assert toy.wf("run", str(toy.cfg), "--tag", "paper") == 0
+    before = _files(toy.store / "objects")
+    capsys.readouterr()
+    assert toy.wf("gc", "--keep-tag", "papr") == 2
+    _one_error(capsys, "papr", "tags in this store: paper")
+    assert _files(toy.store / "objects") == before
+    assert toy.wf("gc", "--keep-tag", "paper") == 0 and _files(toy.store / "objects") == before
+
+
+def test_gc_refuses_when_a_run_record_does_not_read(toy, capsys):
+    """A truncated (latest) run record is named and gc deletes nothing: it cannot know what that
+    run keeps."""
+    assert toy.wf("run", str(toy.cfg)) == 0
+    assert toy.wf("run", str(toy.other)) == 0
+    latest = max((toy.store / "runs").glob("*.json"), key=lambda p: json.loads(p.read_text())["started_unix"])
+    latest.write_text(latest.read_text()[:200])
+    before = _files(toy.store / "objects")
+    capsys.readouterr()
+    assert toy.wf("gc", "--keep-last", "1") == 2
+    _one_error(capsys, str(latest), "repair or remove")
+    assert _files(toy.store / "objects") == before
+
+
+def test_gc_and_verify_refuse_a_folder_that_is_not_a_store(toy, capsys):
+    """An ordinary folder whose sub-folders happen to be named scratch/, tmp/, objects/ab/ keeps
+    its files; a path with no store at all is named too."""
+    folder = toy.tmp / "documents"
+    for rel in ("scratch/project/notes.txt", "tmp/draft.txt", "objects/ab/photos/cat.txt", "runs/old.txt"):
+        (folder / rel).parent.mkdir(parents=True, exist_ok=True)
+        (folder / rel).write_text("mine")
+    os.utime(folder / "tmp" / "draft.txt", (time.time() - 7200, time.time() - 7200))
+    before = _files(folder)
+    for cmd in (["gc", "--keep-last", "1", "--tmp-age", "0"], ["verify", "--delete"]):
+        assert main([*cmd, "--store", str(folder)]) == 2
+        _one_error(capsys, str(folder), "not a dexforge store")
+    assert _files(folder) == before
+    assert main(["verify", "--store", str(toy.tmp / "nowhere")]) == 2
+    _one_error(capsys, "no store at", "nowhere")
+
+
+def test_stray_files_under_runs_are_named_not_a_traceback(toy, capsys):
+    """A stray JSON list, a directory named like a record and a text file under runs/: `ls --runs`
+    names the bad ones and lists the rest; gc refuses with one line."""
+    assert toy.wf("run", str(toy.cfg)) == 0
+    run_id = last_run(toy.store)["run_id"]
+    runs = toy.store / "runs"
+    (runs / "notes.json").write_text("[1, 2]")
+    (runs / "backup.json").mkdir()
+    (runs / "README").write_text("my notes")
+    capsys.readouterr()
+    assert toy.wf("ls", "--runs") == 0
+    captured = capsys.readouterr()
+    assert "notes.json" in captured.err and "backup.json" in captured.err
+    assert run_id in captured.out
+    assert toy.wf("gc", "--keep-last", "1") == 2
+    _one_error(capsys, "backup.json")
+
+
+def test_a_run_record_of_wrong_types_is_named_and_skipped(toy, capsys):
+    """`"tags": 7` in a record: `ls --runs` and the dashboard's store view name the file and show
+    the other runs; gc refuses, since it cannot know what that run keeps."""
+    from dashboard.store_view import StoreView
+
+    assert toy.wf("run", str(toy.cfg)) == 0
+    good = last_run(toy.store)
+    bad = dict(good, run_id="20000101T000000-bad000", tags=7)
+    bad_path = toy.store / "runs" / f"{bad['run_id']}.json"
+    bad_path.write_text(json.dumps(bad))
+    capsys.readouterr()
+    assert toy.wf("ls", "--runs") == 0
+    captured = capsys.readouterr()
+    assert str(bad_path) in captured.err and "tags must be a list of strings" in captured.err
+    assert good["run_id"] in captured.out
+    view = StoreView(toy.store)
+    assert [r.run_id for r in view.runs()] == [good["run_id"]]
+    assert str(bad_path) in view.run_problems[0]
+    assert toy.wf("gc", "--keep-last", "1") == 2
+    _one_error(capsys, str(bad_path))
+
+
+def test_gc_keeps_the_staging_dir_of_a_running_stage(toy):
+    """gc while a long stage runs (its staging dir older than --tmp-age): the stage's lock keeps
+    the dir, and the stage finishes and publishes."""
+    cfg = write_config(toy.tmp / "slow.toml", max_iterations=1, train={"steps": 40, "sleep_s": 0.05})
+    proc = popen("run", str(cfg), "--store", str(toy.store), log=toy.log)
+    _wait_for(lambda: sum(l == "train" for l, _k, _w in executions(toy.log)) >= 3)
+    staged = list((toy.store / "tmp").iterdir())
+    assert staged
+    for d in staged:
+        os.utime(d, (time.time() - 7200, time.time() - 7200))
+    assert main(["gc", "--store", str(toy.store), "--keep-last", "1", "--tmp-age", "0"]) == 0
+    assert all(d.exists() for d in staged)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    train = last_run(toy.store)["nodes"]["train"]
+    assert train["state"] == "computed" and Store(toy.store).verify(train["key"]) == []
+
+
+def test_a_killed_run_is_listed_as_interrupted(toy, capsys):
+    """`ls --runs` shows a SIGKILLed run as interrupted (its run lock is free), not running."""
+    cfg = write_config(toy.tmp / "slow.toml", max_iterations=1, train={"steps": 100, "sleep_s": 0.05})
+    proc = popen("run", str(cfg), "--store", str(toy.store), log=toy.log)
+    _wait_for(lambda: sum(l == "train" for l, _k, _w in executions(toy.log)) >= 2)
+    capsys.readouterr()
+    assert toy.wf("ls", "--runs") == 0
+    assert " running " in capsys.readouterr().out
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert toy.wf("ls", "--runs") == 0
+    line = capsys.readouterr().out.strip()
+    assert "interrupted" in line and " running " not in line
+
+
+# ---- checkpoints -----------------------------------------------------------------------------
+
+def test_a_checkpoint_with_flipped_bytes_is_named_skipped_and_never_used(toy, capsys):
+    """Checkpoints of steps 3 and 4 as a killed run leaves them, with bytes flipped inside step 4's
+    tensor data: `verify` names it; `run` skips it, says it resumed from step 3, and publishes the
+    same result as a clean run of the key."""
+    cfg = write_config(toy.tmp / "train.toml", max_iterations=1, train={"steps": 6, "lr": 0.1})
+    assert toy.wf("run", str(toy.cfg)) == 0  # the store, and the train node's input
+    key = node_keys(cfg, toy.store)["train"]
+    ck = Checkpointer(Store(toy.store).scratch_dir(key))
+    w, target = torch.zeros(()), torch.tensor(10.0)  # the toy source's total: 1 + 2 + 3 + 4
+    for step in range(4):
+        w = w - 0.1 * 2 * (w - target)
+        if step >= 2:
+            ck.save(step + 1, {"w": w})
+    data = ck.path(4).read_bytes()
+    assert data.count(struct.pack("<f", float(w))) == 1
+    ck.path(4).write_bytes(data.replace(struct.pack("<f", float(w)), struct.pack("<f", 1234.5)))
+    assert toy.wf("verify") == 1
+    assert f"corrupt checkpoint {ck.path(4)}: it fails its sha256 check" in capsys.readouterr().out
+    assert toy.wf("run", str(cfg)) == 0
+    out = capsys.readouterr().out
+    assert "ckpt_4.pt skipped: it fails its sha256 check" in out and "resumed from checkpoint step 3" in out
+    summary = Store(toy.store).open(key).summary
+    assert main(["run", str(cfg), "--store", str(toy.tmp / "clean")]) == 0
+    clean = Store(toy.tmp / "clean").open(key).summary
+    assert summary["resumed_from"] == 3 and summary["w"] == clean["w"]
+
+
+# ---- manifests -------------------------------------------------------------------------------
+
+def test_an_edited_manifest_is_reported_by_verify_and_show(toy, capsys):
+    """Editing a manifest's params or inputs no longer matches its key: `verify` reports it, `show`
+    refuses to print it as the truth, and a run does not use it."""
+    assert toy.wf("run", str(toy.cfg)) == 0
+    keys = last_run(toy.store)["nodes"]
+    store = Store(toy.store)
+    merge = store.object_dir(keys["merge"]["key"]) / "manifest.json"
+    m = json.loads(merge.read_text())
+    merge.write_text(json.dumps(dict(m, params=dict(m["params"], scale=5.0))))
+    power = store.object_dir(keys["power[0]"]["key"]) / "manifest.json"
+    m = json.loads(power.read_text())
+    power.write_text(json.dumps(dict(m, inputs={"source": keys["merge"]["key"]})))
+    capsys.readouterr()
+    assert toy.wf("verify") == 1
+    out = capsys.readouterr().out
+    for name in ("merge", "power[0]"):
+        assert f"corrupt {keys[name]['key']} ({name}): manifest.json was edited" in out
+    assert toy.wf("show", keys["merge"]["key"][:10]) == 2
+    _one_error(capsys, keys["merge"]["key"], "was edited")
+    assert toy.wf("run", str(toy.cfg)) == 1
+    assert "was edited" in capsys.readouterr().err
+
+
+def test_a_malformed_manifest_gives_one_line_everywhere(toy, capsys):
+    """A manifest with wrong types (inputs a list, params a number): ls, show, lineage, verify and
+    run each say so in a line, never with a traceback."""
+    assert toy.wf("run", str(toy.cfg)) == 0
+    keys = last_run(toy.store)["nodes"]
+    path = Store(toy.store).object_dir(keys["merge"]["key"]) / "manifest.json"
+    path.write_text(json.dumps(dict(json.loads(path.read_text()), inputs=["x"], params=7)))
+    capsys.readouterr()
+    assert toy.wf("ls") == 0
+    assert "(corrupt: manifest.json is malformed: params must be a table" in capsys.readouterr().out
+    assert toy.wf("lineage", keys["iter0.refine"]["key"][:10]) == 0
+    assert "(corrupt: manifest.json is malformed" in capsys.readouterr().out
+    assert toy.wf("show", keys["merge"]["key"][:10]) == 2
+    _one_error(capsys, "inputs must be a table of keys or key lists")
+    assert toy.wf("verify") == 1
+    assert "malformed" in capsys.readouterr().out
+    assert toy.wf("run", str(toy.cfg)) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "malformed" in err and "--force merge" in err
+
+
+def test_status_names_a_corrupt_hit_and_counts_it_a_miss(toy, capsys):
+    """`status` calls a hit whose payload fails its checksum `corrupt`, naming the file, and does
+    not expand past it as if it were cached."""
+    assert toy.wf("run", str(toy.cfg)) == 0
+    key = last_run(toy.store)["nodes"]["power[1]"]["key"]
+    payload = Store(toy.store).object_dir(key) / "values.json"
+    payload.write_text(payload.read_text().replace("]", ", 1]"))
+    capsys.readouterr()
+    assert toy.wf("status", str(toy.cfg)) == 0
+    lines = {line.split()[1]: line for line in capsys.readouterr().out.splitlines() if line.startswith("  ")
+             and len(line.split()) > 1}
+    assert lines["power[1]"].split()[0] == "corrupt" and "values.json fails its sha256 check" in lines["power[1]"]
+    assert lines["power[0]"].split()[0] == "hit"
+
+
+# ---- store layout ----------------------------------------------------------------------------
+
+def _read_only_prefix(store: Path) -> list[str]:
+    """A command prefix that runs the rest with `store` mounted read-only (root: a private mount
+    namespace); [] after making it read-only by permissions (any other user)."""
+    if os.geteuid() != 0:
+        for d in [store, *store.rglob("*")]:
+            if d.is_dir():
+                d.chmod(0o555)
+        return []
+    if subprocess.run(["unshare", "-m", "true"], capture_output=True).returncode != 0:
+        pytest.skip("needs a mount namespace (unshare -m) to make a store read-only as root")
+    return ["unshare", "-m", "sh", "-c", 'mount --bind "$0" "$0" && mount -o remount,ro,bind "$0" && exec "$@"',
+            str(store)]
+
+
+def test_a_read_only_store_serves_its_hits_and_names_a_miss(toy):
+    """`run` on a store that cannot be written: all hits succeed (with a warning that the run is
+    not recorded); a miss is one line naming the node and the fix, before any stage runs."""
+    assert main(["run", str(toy.cfg), "--store", str(toy.store)]) == 0
+    n_records, n_exec = len(list((toy.store / "runs").glob("*.json"))), len(executions(toy.log))
+    prefix = _read_only_prefix(toy.store)
+    try:
+        run = lambda cfg: subprocess.run([*prefix, sys.executable, "-m", "workflow.cli", "run", str(cfg),
+                                          "--store", str(toy.store)], env=env(toy.log), text=True,
+                                         capture_output=True, timeout=120)
+        hits = run(toy.cfg)
+        assert hits.returncode == 0, hits.stderr
+        assert "cannot be written" in hits.stdout and "not recorded" in hits.stdout and "Traceback" not in hits.stderr
+        miss = run(toy.other)
+        assert miss.returncode == 1 and "Traceback" not in miss.stderr
+        assert "is not cached and the store" in miss.stderr and "writable store" in miss.stderr
+    finally:
+        for d in [toy.store, *toy.store.rglob("*")]:
+            if d.is_dir():
+                d.chmod(0o755)
+    assert len(list((toy.store / "runs").glob("*.json"))) == n_records and len(executions(toy.log)) == n_exec
+
+
+@pytest.mark.parametrize("where", ["locks", "runs", "tmp", "scratch", "shard"])
+def test_a_file_where_the_store_keeps_a_directory_is_named_before_any_stage_runs(toy, capsys, where):
+    """A file in place of locks/, runs/, tmp/, scratch/ or a shard dir objects/<xx>/: one line
+    naming it and the fix, and no stage has run (its work would be lost at publish)."""
+    assert toy.wf("run", str(toy.cfg)) == 0
+    if where == "shard":
+        shards = {p.name for p in (toy.store / "objects").iterdir()}
+        new = [k for k in node_keys(toy.other, toy.store).values() if k[:2] not in shards]
+        path = toy.store / "objects" / new[0][:2]
+    else:
+        path = toy.store / where
+        shutil.rmtree(path)
+    path.write_text("not a directory")
+    n_exec = len(executions(toy.log))
+    capsys.readouterr()
+    assert toy.wf("run", str(toy.other)) == 2
+    _one_error(capsys, str(path), "move it away")
+    assert len(executions(toy.log)) == n_exec
+
+
+# ---- import-meshes ---------------------------------------------------------------------------
+
+def _box(path: Path, size=(0.3, 0.2, 0.1)) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    trimesh.creation.box(size).export(path)
+
+
+def test_import_of_a_missing_empty_or_all_bad_folder_is_one_line_with_the_reasons(toy, capsys):
+    """import-meshes: a missing folder and an empty one are one line; a folder of unusable files is
+    one line plus each file's reason."""
+    assert toy.wf("import-meshes", str(toy.tmp / "nowhere")) == 2
+    _one_error(capsys, "nowhere", "does not exist")
+    (toy.tmp / "empty").mkdir()
+    assert toy.wf("import-meshes", str(toy.tmp / "empty")) == 2
+    _one_error(capsys, "no readable mesh file", ".obj")
+    bad = toy.tmp / "bad"
+    (bad / "junk").mkdir(parents=True)
+    (bad / "junk" / "broken.obj").write_text("v 0 0 0\nf 1 2 7\nnot an obj\n")
+    (bad / "junk" / "empty.stl").write_bytes(b"")
+    assert toy.wf("import-meshes", str(bad)) == 1
+    err = capsys.readouterr().err
+    lines = err[err.index("error: "):].splitlines()  # after the stage's progress bar
+    assert "Traceback" not in err and "no usable mesh" in lines[0] and len(lines) == 3
+    assert "  skipped  junk/broken.obj: cannot be parsed as OBJ" in lines[1]
+    assert lines[2] == "  skipped  junk/empty.stl: empty file (0 bytes)"
+
+
+def test_import_refuses_links_out_of_the_folder_and_is_a_run_gc_keeps(toy, capsys):
+    """A link out of the mesh folder is named and never read; the import is recorded as a run
+    (tagged), so gc keeps the dataset after later runs."""
+    folder = toy.tmp / "meshes"
+    _box(folder / "box" / "crate.stl")
+    _box(toy.tmp / "outside" / "secret.stl", (0.1, 0.1, 0.1))
+    (folder / "box" / "secret.stl").symlink_to(toy.tmp / "outside" / "secret.stl")
+    assert toy.wf("import-meshes", str(folder)) == 0
+    out = capsys.readouterr().out
+    assert "skipped  box/secret.stl: a link out of the folder" in out
+    (dataset,) = [k for k in Store(toy.store).keys() if Store(toy.store).manifest(k)["stage"] == "dataset"]
+    assert [o["name"] for o in Store(toy.store).open(dataset).json("objects.json")] == ["box-crate"]
+    assert toy.wf("run", str(toy.cfg)) == 0
+    assert toy.wf("gc", "--keep-last", "2") == 0 and Store(toy.store).has(dataset)
+    assert toy.wf("import-meshes", str(folder), "--tag", "meshes") == 0  # a hit, recorded with the tag
+    assert toy.wf("run", str(toy.other)) == 0
+    assert toy.wf("gc", "--keep-last", "1", "--keep-tag", "meshes") == 0 and Store(toy.store).has(dataset)
+    assert toy.wf("verify") == 0
+
+
+def test_a_corrupt_coacd_cache_entry_is_recomputed(toy, capsys):
+    """A torn CoACD cache file is recomputed and rewritten, not fatal to the import."""
+    folder = toy.tmp / "meshes"
+    _box(folder / "box" / "crate.stl")
+    assert toy.wf("import-meshes", str(folder)) == 0
+    (entry,) = (toy.tmp / "coacd").glob("*.npz")
+    entry.write_bytes(entry.read_bytes()[:100])
+    assert main(["import-meshes", str(folder), "--store", str(toy.tmp / "second")]) == 0
+    assert "1 objects from 1 of 1 files" in capsys.readouterr().out
+    from stages.objects.decompose import _read_cached
+    assert len(_read_cached(entry)) == 1
+
+
+# ---- dashboard -------------------------------------------------------------------------------
+
+def _png(rgb: tuple[int, int, int]) -> bytes:
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.new("RGB", (4, 4), rgb).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def test_dashboard_treats_store_text_as_data_and_shows_only_the_reports_own_images(tmp_path):
+    """A run tag written as a Markdown image of a file outside the store reaches viser as text;
+    the report's own success_curve.png is inlined, its references to files outside are not; a
+    record of wrong types is named and left out."""
+    from dashboard import markdown as md
+    from dashboard.app import Dashboard
+    from dashboard.screenshots import free_port
+    from dashboard_testing import StoreBuilder
+
+    secret = tmp_path / "secret.png"
+    secret.write_bytes(_png((255, 0, 0)))
+    b = StoreBuilder(tmp_path / "store")
+    curve = _png((0, 0, 255))
+    b.artifact("report", "report", files={
+        "success_curve.png": curve,
+        "report.md": (f"# Report\n\n![success](success_curve.png)\n\n![a](../../../../secret.png)\n\n"
+                      f"![b]({secret})\n").encode()})
+    b.record.data["tags"] = [f"![p]({secret})"]
+    b.record.finish("complete")
+    bad = b.store.runs_dir / "20000101T000000-bad000.json"
+    bad.write_text(json.dumps(dict(b.record.data, run_id="20000101T000000-bad000", tags=7)))
+    with Dashboard(tmp_path / "store", port=free_port(), environment_map=False) as dash:
+        header = dash.runs.header.content
+        assert VISER_IMAGE.search(header) is None and "secret.png" in header
+        assert md.text(bad) in header and "tags must be a list of strings" in header
+        body = dash.results.body.content
+        assert all(m.group(2).startswith("data:") for m in VISER_IMAGE.finditer(body))  # nothing read from disk
+        assert re.findall(r"data:image/png;base64,([A-Za-z0-9+/=]+)", body) == [base64.b64encode(curve).decode()]
+        assert body.count("not shown: only image files inside this artifact are") == 2
