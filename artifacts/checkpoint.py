@@ -31,8 +31,10 @@ def checkpoint_problem(path: Path) -> str | None:
     side = sidecar(path)
     try:
         expected = side.read_text().strip()
-    except OSError:
+    except FileNotFoundError:
         return f"it has no checksum file {side.name}"
+    except (OSError, ValueError) as e:
+        return f"its checksum file {side.name} does not read ({type(e).__name__})"
     if sha256_file(path) != expected:
         return "it fails its sha256 check"
     return None

@@ -2,7 +2,8 @@
 
 `manifest.json` is written last into the staging dir; an object dir without it is a miss. A
 manifest cannot lie about what made it: its key is the sha256 of the key components it records
-(`manifest_key`), so an edited param or input no longer matches the directory it sits in.
+(`manifest_key_matches`), so an edited param or input no longer matches the directory it sits in,
+and its `digest` (the sha256 of everything else it holds) catches an edit anywhere else.
 """
 
 from __future__ import annotations
@@ -87,7 +88,13 @@ _TYPES = {
     "versions": (_is_str_dict, "a table of package: version"),
     "key_versions": (_is_str_dict, "a table of package: release"),
     "duration_s": (lambda v: isinstance(v, (int, float)) and not isinstance(v, bool), "a number"),
+    "digest": (lambda v: isinstance(v, str), "a string"),
 }
+
+
+def manifest_digest(manifest: dict) -> str:
+    """sha256 of the canonical JSON of a manifest without its `digest` field."""
+    return sha256_text(canonical_json({k: v for k, v in manifest.items() if k != "digest"}))
 
 
 def format_problems(manifest: Any) -> list[str]:
@@ -110,6 +117,8 @@ def manifest_problems(manifest: Any, key: str) -> list[str]:
         return problems
     if manifest["key"] != key:
         return [f"{MANIFEST} names key {manifest['key'][:16]}, not its directory's"]
+    if "digest" in manifest and manifest["digest"] != manifest_digest(manifest):
+        return [f"{MANIFEST} was edited: its contents no longer match its digest"]
     if not manifest_key_matches(manifest, key):
         return [f"{MANIFEST} was edited: its stage/params/inputs/versions no longer hash to its key"]
     return []
@@ -154,7 +163,7 @@ def read_manifest(obj_dir: Path) -> dict | None:
     """The parsed manifest of an object dir, or None when it is absent or not complete."""
     try:
         m = json.loads((obj_dir / MANIFEST).read_text())
-    except (FileNotFoundError, NotADirectoryError, json.JSONDecodeError):
+    except (FileNotFoundError, NotADirectoryError, ValueError):  # ValueError: not JSON, not UTF-8
         return None
     if not isinstance(m, dict) or m.get("status") != "complete":
         return None

@@ -29,8 +29,8 @@ import uuid
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
-from artifacts.manifest import (MANIFEST, SUMMARY, format_problems, hash_files, manifest_problems, payload_files, read_manifest,
-                                sha256_file, write_json_durable)
+from artifacts.manifest import (MANIFEST, SUMMARY, format_problems, hash_files, manifest_digest, manifest_problems,
+                                payload_files, read_manifest, sha256_file, write_json_durable)
 
 ENV_VAR = "DEXFORGE_STORE"
 DEFAULT_ROOT = ".dexforge"
@@ -359,6 +359,7 @@ class Store:
         is in place.
         """
         manifest = dict(manifest, key=key, files=hash_files(staging), status="complete")
+        manifest["digest"] = manifest_digest(manifest)
         problems = manifest_problems(manifest, key)
         if problems:
             raise ValueError(f"cannot publish {key}: " + "; ".join(problems))

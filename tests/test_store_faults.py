@@ -225,8 +225,8 @@ def test_a_checkpoint_with_flipped_bytes_is_named_skipped_and_never_used(toy, ca
 # ---- manifests -------------------------------------------------------------------------------
 
 def test_an_edited_manifest_is_reported_by_verify_and_show(toy, capsys):
-    """Editing a manifest's params or inputs no longer matches its key: `verify` reports it, `show`
-    refuses to print it as the truth, and a run does not use it."""
+    """Editing a manifest's params or inputs no longer matches its key, and editing any other field
+    its digest: `verify` reports it, `show` refuses to print it as the truth, a run does not use it."""
     assert toy.wf("run", str(toy.cfg)) == 0
     keys = last_run(toy.store)["nodes"]
     store = Store(toy.store)
@@ -236,10 +236,12 @@ def test_an_edited_manifest_is_reported_by_verify_and_show(toy, capsys):
     power = store.object_dir(keys["power[0]"]["key"]) / "manifest.json"
     m = json.loads(power.read_text())
     power.write_text(json.dumps(dict(m, inputs={"source": keys["merge"]["key"]})))
+    source = store.object_dir(keys["source"]["key"]) / "manifest.json"
+    source.write_text(json.dumps(dict(json.loads(source.read_text()), host="elsewhere")))
     capsys.readouterr()
     assert toy.wf("verify") == 1
     out = capsys.readouterr().out
-    for name in ("merge", "power[0]"):
+    for name in ("merge", "power[0]", "source"):
         assert f"corrupt {keys[name]['key']} ({name}): manifest.json was edited" in out
     assert toy.wf("show", keys["merge"]["key"][:10]) == 2
     _one_error(capsys, keys["merge"]["key"], "was edited")
