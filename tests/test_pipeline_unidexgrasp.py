@@ -142,7 +142,7 @@ def test_killed_specialist_resumes_and_finished_ones_are_skipped(smoke_store, tm
     states = node_lines(r.stdout)
     assert states["state_gigsl1.specialist[0]"] == "hit"
     assert states["state_gigsl1.specialist[1]"] == "done"
-    assert "state_gigsl1.specialist[1]: resuming: checkpoint step" in r.stdout
+    assert "state_gigsl1.specialist[1]: resumed from checkpoint step" in r.stdout
     assert states["state_gigsl1.distill"] == "done"
 
 

@@ -253,7 +253,7 @@ def test_ray_retries_a_killed_specialist_and_resumes(tmp_path, ray_cluster, seri
     res = _cli(_env(log, kill_dir, RAY_ADDRESS=address), "run", str(_config(tmp_path)),
                "--store", str(store), "--executor", "ray")
     assert res.returncode == 0, res.stdout + res.stderr
-    assert "resuming: checkpoint step 4" in res.stdout
+    assert "resumed from checkpoint step 4" in res.stdout
     by_name = _check_resumed(log, kill_dir)
     keys, totals = _keys_and_totals(store)
     assert (keys, totals) == serial_reference
