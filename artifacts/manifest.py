@@ -25,7 +25,8 @@ REQUIRED_FIELDS = (
     "files", "versions", "started", "finished", "duration_s", "host", "status",
 )
 KEY_FIELDS = ("stage", "partition", "code_version", "sources_hash", "params", "inputs")
-"""Manifest fields hashed into the key, with `key_versions` (the package releases the key holds)."""
+"""Manifest fields hashed into the key, with `key_format` (absent before key format 2) and
+`key_versions` (the package releases the key holds)."""
 _LEGACY_MAX_VERSIONS = 12
 """Manifests written before `key_versions` was recorded: the key's packages are found among at
 most this many recorded versions (2^n candidate subsets)."""
@@ -50,7 +51,7 @@ def components_key(components: dict) -> str:
 
 def manifest_key_matches(manifest: dict, key: str) -> bool:
     """True when the key components a (well-formed) manifest records hash to `key`."""
-    base = {f: manifest[f] for f in KEY_FIELDS}
+    base = {f: manifest[f] for f in KEY_FIELDS + ("key_format",) if f in manifest}
     if "key_versions" in manifest:
         candidates: Any = [manifest["key_versions"]]
     else:  # an older manifest: the key held the releases of some of the recorded packages
@@ -77,6 +78,7 @@ def _is_inputs(v: Any) -> bool:
 
 _TYPES = {
     "key": (lambda v: isinstance(v, str), "a string"),
+    "key_format": (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer"),
     "stage": (lambda v: isinstance(v, str), "a string"),
     "partition": (lambda v: v is None or isinstance(v, str), "a string or null"),
     "label": (lambda v: isinstance(v, str), "a string"),

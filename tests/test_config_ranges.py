@@ -1,13 +1,13 @@
 """Every numeric field of every stage's params and every pipeline config declares its valid
-interval (`workflow.config.bounded`), and a value outside it is refused wherever it comes from: a
-config file, `--set`, or code building params for `g.node`."""
+interval (field metadata `{"range": "[lo, hi)"}`, read by workflow.config), and a value outside
+it is refused wherever it comes from: a config file, `--set`, or code building params for
+`g.node`."""
 
 from __future__ import annotations
 
 import dataclasses
 import importlib
 import pkgutil
-import tomllib
 import types
 import typing
 from dataclasses import replace
@@ -16,8 +16,9 @@ import pytest
 
 import stages
 from artifacts.store import Store
+from stages.registry import EXPERIMENTS
 from workflow.cli import main
-from workflow.config import PRESETS_DIR, ConfigError, interval_of, list_presets, load_config, load_pipeline, range_problems
+from workflow.config import ConfigError, interval_of, list_presets, load_config, load_pipeline, range_problems
 from workflow.graph import Graph
 from workflow.stage import Stage
 
@@ -44,33 +45,34 @@ def _with_nested(cls: type, found: dict[str, type]) -> None:
 
 def _declared_params() -> dict[str, type]:
     """Every params dataclass a config can fill: each Stage's params under stages/ and each
-    preset's pipeline config, with the dataclasses nested in them."""
+    pipeline config this project registers (stages/registry.py), with the dataclasses nested in them."""
     found: dict[str, type] = {}
     for info in pkgutil.walk_packages(stages.__path__, "stages."):
         for value in vars(importlib.import_module(info.name)).values():
             if isinstance(value, Stage):
                 _with_nested(value.params, found)
-    for preset in list_presets():
-        spec = tomllib.loads((PRESETS_DIR / f"{preset}.toml").read_text()).get("pipeline")
-        if spec:
-            _with_nested(load_pipeline(spec)[1], found)
+    for experiment in EXPERIMENTS:
+        for spec in experiment.pipelines:
+            _with_nested(load_pipeline(spec)[2], found)
     return found
 
 
 def test_every_numeric_param_field_declares_an_interval_its_default_lies_in():
     classes = _declared_params()
-    assert {"stages.algo.ppo.PPOConfig", "stages.dataset.DatasetParams",
-            "workflow.pipelines.unidexgrasp.UniDexConfig"} <= set(classes)
+    assert {"stages.algo.ppo.PPOConfig", "stages.unidexgrasp.dataset.DatasetParams",
+            "stages.unidexgrasp.pipeline.UniDexConfig", "stages.metaworld.pipeline.MetaWorldExperiment"} <= set(classes)
     missing = [f"{name}.{f.name}" for name, cls in classes.items()
                for f, tp in ((f, typing.get_type_hints(cls)[f.name]) for f in dataclasses.fields(cls))
                if _numeric(tp) and interval_of(f) is None]
-    assert missing == [], "numeric params without `bounded(default, interval)`: " + ", ".join(missing)
+    assert missing == [], 'numeric params without metadata={"range": "[lo, hi]"}: ' + ", ".join(missing)
     defaults = {name: bad for name, cls in classes.items() if (bad := range_problems(cls(), deep=False))}
     assert defaults == {}
 
 
 def test_every_preset_lies_inside_the_intervals():
-    for preset in list_presets():
+    presets = list_presets()
+    assert {"smoke", "paper", "mt10"} <= set(presets)
+    for preset in presets:
         assert range_problems(load_config(preset).cfg) == [], preset
 
 
@@ -87,7 +89,7 @@ def test_an_out_of_range_value_is_refused_from_set_file_and_code(tmp_path, capsy
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and "dataset.scales = (0.05, 2.0) is outside (0, 1]" in err
     assert "\n" not in err
-    from stages.grasp_ppo import LevelParams, level_stage
+    from stages.unidexgrasp.grasp_ppo import LevelParams, level_stage
 
     g = Graph(Store(tmp_path / "s"))
     with pytest.raises(ConfigError, match=r"node level0: params iterations = -3 is outside \[1, inf\)"):

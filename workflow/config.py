@@ -13,12 +13,14 @@ A config file names its pipeline and fills the pipeline's config dataclass (the 
 key path and the valid keys or choices. `--set ppo.iterations=5` overrides one value (parsed as a
 TOML value).
 
-Every numeric field of a params dataclass declares its valid interval with `bounded`:
+Every numeric field of a params dataclass declares its valid interval in its field metadata, as
+in maths (no import needed, so any package's dataclass can):
 
-    iterations: int = bounded(100, "[1, inf)")      # then its docstring, as for any field
+    iterations: int = field(default=100, metadata={"range": "[1, inf)"})   # then its docstring
 
 and a value outside it (from a file, a preset, `--set`, or code building params for `g.node`) is
-an error naming the key, the value and the interval.
+an error naming the key, the value and the interval. The field may hold a number, an optional
+number, or a list/tuple of numbers (each must lie inside).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import enum
+import functools
 import inspect
 import math
 import re
@@ -91,18 +94,15 @@ class Interval:
         return above and below
 
 
-def bounded(default: Any = dataclasses.MISSING, interval: str = "", *,
-            default_factory: Any = dataclasses.MISSING) -> Any:
-    """A numeric dataclass field (a number, an optional number, or a list/tuple of numbers) whose
-    values must lie in `interval`; `workflow.config` checks it whenever a config is loaded and
-    whenever `g.node` receives params."""
-    return dataclasses.field(default=default, default_factory=default_factory,
-                             metadata={"range": Interval.parse(interval)})
+@functools.cache
+def _interval(text: str) -> Interval:
+    return Interval.parse(text)
 
 
 def interval_of(f: dataclasses.Field) -> Interval | None:
-    """The interval a field was declared with (`bounded`), None if it has none."""
-    return f.metadata.get("range")
+    """The interval a field declares (`metadata={"range": "[lo, hi)"}`), None if it has none."""
+    text = f.metadata.get("range")
+    return None if text is None else _interval(text)
 
 
 def _numbers(v: Any) -> list:
@@ -116,8 +116,8 @@ def _numbers(v: Any) -> list:
 
 
 def range_problems(obj: Any, path: str = "", deep: bool = True) -> list[str]:
-    """`key = value is outside interval` for every bounded field of a dataclass instance that is
-    out of range (nested dataclasses too when `deep`)."""
+    """`key = value is outside interval` for every field of a dataclass instance whose value lies
+    outside its declared interval (nested dataclasses too when `deep`)."""
     out = []
     for f in dataclasses.fields(obj):
         v = getattr(obj, f.name)

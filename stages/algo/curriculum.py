@@ -9,8 +9,6 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-from workflow.config import bounded
-
 from .kmeans import KMeansConfig, kmeans
 
 
@@ -32,7 +30,7 @@ class Curriculum:
 
 @dataclass
 class GeoCurriculumConfig:
-    level_sizes: tuple[int, ...] = bounded((1, 300, 900), "[1, inf)")
+    level_sizes: tuple[int, ...] = field(default=(1, 300, 900), metadata={"range": "[1, inf)"})
     """Tasks per level before the final all-tasks level; each size a multiple of the previous
     (the ratio is N_sub). Sizes at or above the number of tasks are dropped."""
     kmeans: KMeansConfig = field(default_factory=lambda: KMeansConfig(n_init=2))

@@ -15,13 +15,11 @@ PPO fine-tunes directly). Modes for the ablations:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
 import torch
 from torch import Tensor
-
-from workflow.config import bounded
 
 from .actor_critic import ActorCritic
 from .learner import OnPolicyConfig, OnPolicyLearner
@@ -44,9 +42,9 @@ class DAggerConfig(OnPolicyConfig):
 
     mode: str = "dagger_value"
     """One of "dagger_value" (paper), "dagger" (no critic), "bc_value" (teachers act)."""
-    lr: float = bounded(1e-3, "(0, inf)")
+    lr: float = field(default=1e-3, metadata={"range": "(0, inf)"})
     """Adam learning rate (the value the reference actually ran: its configured lr was ignored)."""
-    action_noise: float = bounded(0.0, "[0, inf)")
+    action_noise: float = field(default=0.0, metadata={"range": "[0, inf)"})
     """Std of Gaussian noise added to the student's mean action in rollouts (0: the mean, as the reference)."""
     task_obs: str = "task_id"
     """Observation group holding each world's task index (W,) int."""

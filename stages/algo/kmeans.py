@@ -6,27 +6,25 @@ Runs on whatever device `x` is on; 270k x 64 with k = 20 takes seconds on a GPU.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor
 
-from workflow.config import bounded
-
 
 @dataclass
 class KMeansConfig:
-    k: int = bounded(20, "[1, inf)")
+    k: int = field(default=20, metadata={"range": "[1, inf)"})
     """Number of clusters."""
-    n_init: int = bounded(4, "[1, inf)")
+    n_init: int = field(default=4, metadata={"range": "[1, inf)"})
     """Restarts from independent k-means++ seeds; the lowest inertia wins."""
-    max_iter: int = bounded(300, "[1, inf)")
+    max_iter: int = field(default=300, metadata={"range": "[1, inf)"})
     """Lloyd iterations per restart at most."""
-    tol: float = bounded(1e-4, "[0, inf)")
+    tol: float = field(default=1e-4, metadata={"range": "[0, inf)"})
     """Stop when the squared centre shift falls below tol x the mean feature variance (as scikit-learn)."""
-    chunk: int = bounded(65536, "[1, inf)")
+    chunk: int = field(default=65536, metadata={"range": "[1, inf)"})
     """Rows per distance block (bounds memory at chunk x k floats)."""
-    seed: int = bounded(0, "[0, inf)")
+    seed: int = field(default=0, metadata={"range": "[0, inf)"})
     """Seed of the restarts' generator."""
 
 

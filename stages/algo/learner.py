@@ -5,13 +5,11 @@ from __future__ import annotations
 
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Iterator
 
 import torch
 from torch import Tensor
-
-from workflow.config import bounded
 
 from .actor_critic import ActorCritic
 from .rollout import ActionFn, EpisodeStats, LabelFn, Rollout, collect, gae
@@ -26,22 +24,22 @@ MinibatchLoss = Callable[[Tensor], tuple[Tensor, dict[str, Tensor]]]
 class OnPolicyConfig:
     """The settings every on-policy learner here has: rollout length, update passes, returns, optimiser."""
 
-    num_steps: int = bounded(8, "[1, inf)")
+    num_steps: int = field(default=8, metadata={"range": "[1, inf)"})
     """Rollout length per world per iteration (paper: 8); the GAE horizon."""
-    num_epochs: int = bounded(5, "[1, inf)")
+    num_epochs: int = field(default=5, metadata={"range": "[1, inf)"})
     """Passes over each rollout."""
-    num_minibatches: int = bounded(4, "[1, inf)")
+    num_minibatches: int = field(default=4, metadata={"range": "[1, inf)"})
     """Minibatches per pass (shuffled; the reference sampled sequentially)."""
-    lr: float = bounded(3e-4, "(0, inf)")
+    lr: float = field(default=3e-4, metadata={"range": "(0, inf)"})
     """Initial Adam learning rate."""
-    gamma: float = bounded(0.96, "[0, 1]")
+    gamma: float = field(default=0.96, metadata={"range": "[0, 1]"})
     """Discount."""
-    lam: float = bounded(0.95, "[0, 1]")
+    lam: float = field(default=0.95, metadata={"range": "[0, 1]"})
     """GAE lambda."""
-    value_coef: float = bounded(1.0, "[0, inf)")
+    value_coef: float = field(default=1.0, metadata={"range": "[0, inf)"})
     """Value-loss weight (reference PPO: 2.0; actor and critic are disjoint nets under Adam, so this
     only sets the critic's share of the joint grad-norm clip; 1.0 stops it crowding out the actor)."""
-    max_grad_norm: float = bounded(1.0, "(0, inf)")
+    max_grad_norm: float = field(default=1.0, metadata={"range": "(0, inf)"})
     """Global gradient-norm clip of every optimiser step (the reference DAgger had none)."""
     update_normalizer: bool = True
     """Fold each rollout into the policy's running obs statistics after its update (if it normalises)."""

@@ -8,42 +8,40 @@ the unit sphere (`normalize_clouds`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Iterable
 
 import torch
 from torch import Tensor, nn
 
-from workflow.config import bounded
-
 
 @dataclass
 class AutoencoderConfig:
-    num_points: int = bounded(1024, "[1, inf)")
+    num_points: int = field(default=1024, metadata={"range": "[1, inf)"})
     """Points per decoded cloud."""
-    encoder_hidden: tuple[int, ...] = bounded((1024, 512), "[1, inf)")
+    encoder_hidden: tuple[int, ...] = field(default=(1024, 512), metadata={"range": "[1, inf)"})
     """Per-point MLP widths before the latent layer (paper: 1024-512-64)."""
-    latent_dim: int = bounded(64, "[1, inf)")
+    latent_dim: int = field(default=64, metadata={"range": "[1, inf)"})
     """Size of z."""
-    decoder_hidden: tuple[int, ...] = bounded((256, 256), "[1, inf)")
+    decoder_hidden: tuple[int, ...] = field(default=(256, 256), metadata={"range": "[1, inf)"})
     """Decoder MLP widths."""
 
 
 @dataclass
 class AETrainConfig:
-    epochs: int = bounded(200, "[1, inf)")
+    epochs: int = field(default=200, metadata={"range": "[1, inf)"})
     """Passes over the training clouds."""
-    batch_size: int = bounded(32, "[1, inf)")
+    batch_size: int = field(default=32, metadata={"range": "[1, inf)"})
     """Clouds per step (reference: 32)."""
-    lr: float = bounded(5e-4, "(0, inf)")
+    lr: float = field(default=5e-4, metadata={"range": "(0, inf)"})
     """Adam learning rate (reference), cosine-annealed to lr_min."""
-    lr_min: float = bounded(1e-7, "[0, inf)")
+    lr_min: float = field(default=1e-7, metadata={"range": "[0, inf)"})
     """Final learning rate."""
-    weight_decay: float = bounded(1e-5, "[0, inf)")
+    weight_decay: float = field(default=1e-5, metadata={"range": "[0, inf)"})
     """Adam weight decay (reference)."""
-    jitter: float = bounded(0.01, "[0, inf)")
+    jitter: float = field(default=0.01, metadata={"range": "[0, inf)"})
     """Std (unit-sphere units) of Gaussian noise added to input points (reference augmentation)."""
-    seed: int = bounded(0, "[0, inf)")
+    seed: int = field(default=0, metadata={"range": "[0, inf)"})
     """Shuffling/augmentation seed."""
 
 

@@ -6,12 +6,10 @@ reduced once per iteration.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor
-
-from workflow.config import bounded
 
 from .actor_critic import ActorCritic
 from .learner import OnPolicyConfig, OnPolicyLearner
@@ -23,17 +21,17 @@ from .vecenv import VecEnv
 class PPOConfig(OnPolicyConfig):
     """OnPolicyConfig (rollout, passes, lr 3e-4, discount, value weight, clip norm) plus PPO's own."""
 
-    clip: float = bounded(0.2, "(0, inf)")
+    clip: float = field(default=0.2, metadata={"range": "(0, inf)"})
     """Surrogate ratio clip."""
     schedule: str = "adaptive"
     """"adaptive" (KL-driven lr) or "fixed"."""
-    desired_kl: float = bounded(0.016, "(0, inf)")
+    desired_kl: float = field(default=0.016, metadata={"range": "(0, inf)"})
     """Target KL per minibatch for the adaptive schedule: lr /1.5 above 2x, x1.5 below 0.5x."""
-    lr_min: float = bounded(1e-5, "(0, inf)")
+    lr_min: float = field(default=1e-5, metadata={"range": "(0, inf)"})
     """Lower bound of the adaptive lr."""
-    lr_max: float = bounded(1e-2, "(0, inf)")
+    lr_max: float = field(default=1e-2, metadata={"range": "(0, inf)"})
     """Upper bound of the adaptive lr."""
-    entropy_coef: float = bounded(0.0, "[0, inf)")
+    entropy_coef: float = field(default=0.0, metadata={"range": "[0, inf)"})
     """Entropy bonus (paper: 0)."""
     clip_value_loss: bool = False
     """Clip the value update like the ratio (reference: off)."""

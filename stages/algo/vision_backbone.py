@@ -9,35 +9,33 @@ the tokens of segments without points.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor, nn
-
-from workflow.config import bounded
 
 
 @dataclass
 class BackboneConfig:
     kind: str = "transpn"
     """"transpn" (paper: segment PointNets + Transformer) or "pointnet" (ablation)."""
-    point_hidden: tuple[int, ...] = bounded((64, 128, 256), "[1, inf)")
+    point_hidden: tuple[int, ...] = field(default=(64, 128, 256), metadata={"range": "[1, inf)"})
     """Per-point MLP widths of each PointNet; the last is the token width."""
-    state_hidden: int = bounded(256, "[1, inf)")
+    state_hidden: int = field(default=256, metadata={"range": "[1, inf)"})
     """Robot-state MLP width (one token)."""
-    num_layers: int = bounded(2, "[1, inf)")
+    num_layers: int = field(default=2, metadata={"range": "[1, inf)"})
     """Transformer encoder blocks."""
-    num_heads: int = bounded(4, "[1, inf)")
+    num_heads: int = field(default=4, metadata={"range": "[1, inf)"})
     """Attention heads."""
-    dropout: float = bounded(0.0, "[0, 1)")
+    dropout: float = field(default=0.0, metadata={"range": "[0, 1)"})
     """Transformer dropout (the reference used 0.1; 0 keeps rollout and update forward passes identical)."""
-    pooled_dim: int = bounded(256, "[1, inf)")
+    pooled_dim: int = field(default=256, metadata={"range": "[1, inf)"})
     """Width of the attention-pooled feature (the one exposed for clustering)."""
-    head_hidden: tuple[int, ...] = bounded((256, 128), "[1, inf)")
+    head_hidden: tuple[int, ...] = field(default=(256, 128), metadata={"range": "[1, inf)"})
     """MLP after pooling: [256, 128, feature_dim] in the paper."""
-    feature_dim: int = bounded(128, "[1, inf)")
+    feature_dim: int = field(default=128, metadata={"range": "[1, inf)"})
     """Output feature size."""
-    num_segments: int = bounded(2, "[1, inf)")
+    num_segments: int = field(default=2, metadata={"range": "[1, inf)"})
     """Point labels 0..num_segments-1 (0 hand, 1 object); labels < 0 mark no point."""
 
     def __post_init__(self):

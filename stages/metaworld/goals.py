@@ -5,12 +5,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from stages.metaworld.env import benchmark_goals
-from workflow.config import bounded
 from workflow.stage import Stage
 
 VERSIONS = "metaworld==3.0.0"
@@ -21,7 +20,7 @@ VERSIONS = "metaworld==3.0.0"
 class GoalParams:
     benchmark: str = "MT10"
     """"MT10" or "MT50"."""
-    seed: int = bounded(0, "[0, inf)")
+    seed: int = field(default=0, metadata={"range": "[0, inf)"})
     """Meta-World's benchmark seed (fixes the 50 goals of every task)."""
 
 

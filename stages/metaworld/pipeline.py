@@ -19,7 +19,6 @@ from stages.metaworld.env import NUM_TASKS
 from stages.metaworld.goals import GoalParams, goals_stage
 from stages.metaworld.report import ReportParams, report_stage
 from stages.metaworld.train import DistillParams, TrainParams, distill_stage, generalist_stage, specialist_stage
-from workflow.config import bounded
 from workflow.graph import Graph, Node
 
 
@@ -33,7 +32,7 @@ class MetaWorldExperiment:
 
     benchmark: str = "MT10"
     """"MT10" or "MT50"."""
-    seeds: list[int] = bounded(interval="[0, inf)", default_factory=lambda: [0, 1, 2])
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2], metadata={"range": "[0, inf)"})
     """Training seeds (one full set of methods each)."""
     goals: GoalParams = field(default_factory=GoalParams)
     """Meta-World's benchmark goals (its `benchmark` is set from the top-level one)."""
@@ -43,9 +42,9 @@ class MetaWorldExperiment:
     """PPO of each specialist per cycle (env_steps per task; obs statistics frozen at the generalist's)."""
     distill: DistillParams = field(default_factory=DistillParams)
     """DAgger+value distillation per cycle."""
-    max_iterations: int = bounded(3, "[1, inf)")
+    max_iterations: int = field(default=3, metadata={"range": "[1, inf)"})
     """Most iGSL cycles."""
-    min_improvement: float = bounded(0.005, "[-1, 1]")
+    min_improvement: float = field(default=0.005, metadata={"range": "[-1, 1]"})
     """Stop when the generalist's success improves by less than this (0.5 %)."""
     baselines: bool = True
     """Also run the PPO and one-cycle GSL baselines at the same budget."""

@@ -22,30 +22,29 @@ from stages.algo.ppo import PPO, PPOConfig
 from stages.algo.training import train_resumable
 from stages.metaworld.env import NUM_TASKS, MetaWorldConfig, MetaWorldVecEnv, task_names
 from stages.metaworld.goals import VERSIONS
-from workflow.config import bounded
 from workflow.stage import Stage
 
 @dataclass
 class EnvParams:
-    envs_per_task: int = bounded(4, "[1, inf)")
+    envs_per_task: int = field(default=4, metadata={"range": "[1, inf)"})
     """Copies of every task stepping in lockstep."""
-    max_episode_steps: int = bounded(500, "[1, 500]")
+    max_episode_steps: int = field(default=500, metadata={"range": "[1, 500]"})
     """Episode length (Meta-World: 500)."""
-    num_workers: int = bounded(0, "[0, inf)")
+    num_workers: int = field(default=0, metadata={"range": "[0, inf)"})
     """Subprocesses stepping the worlds (0: in the stage's process)."""
-    reward_scale: float = bounded(0.01, "(0, inf)")
+    reward_scale: float = field(default=0.01, metadata={"range": "(0, inf)"})
     """Multiplies Meta-World's reward (in [0, 10] per step), keeping the critic's targets O(1-10)."""
-    eval_episodes: int = bounded(1, "[1, inf)")
+    eval_episodes: int = field(default=1, metadata={"range": "[1, inf)"})
     """Evaluation episodes per world after training (envs_per_task of them per task)."""
-    torch_threads: int = bounded(1, "[1, inf)")
+    torch_threads: int = field(default=1, metadata={"range": "[1, inf)"})
     """CPU threads for torch (the MLPs are small; more threads only contend with the simulator)."""
 
 
 @dataclass
 class PolicyParams:
-    hidden: tuple[int, ...] = bounded((256, 256), "[1, inf)")
+    hidden: tuple[int, ...] = field(default=(256, 256), metadata={"range": "[1, inf)"})
     """Actor and critic MLP widths."""
-    init_std: float = bounded(0.6, "(0, inf)")
+    init_std: float = field(default=0.6, metadata={"range": "(0, inf)"})
     """Initial action std."""
     normalize_obs: bool = False
     """Running mean/std input normalisation. Off: Meta-World's observations are metres, unit
@@ -59,16 +58,16 @@ class TrainParams:
 
     benchmark: str = "MT10"
     """"MT10" or "MT50"."""
-    env_steps: int = bounded(100_000, "[1, inf)")
+    env_steps: int = field(default=100_000, metadata={"range": "[1, inf)"})
     """Training budget in env steps (rounded up to whole iterations)."""
     env: EnvParams = field(default_factory=EnvParams)
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(num_steps=50, gamma=0.99, schedule="fixed"))
     """PPO (fixed lr: the adaptive schedule swung between its bounds on Meta-World's small batches)."""
     policy: PolicyParams = field(default_factory=PolicyParams)
     """Network of a policy trained from scratch (no `init` input)."""
-    checkpoint_every: int = bounded(10, "[1, inf)")
+    checkpoint_every: int = field(default=10, metadata={"range": "[1, inf)"})
     """Iterations between resumable checkpoints."""
-    seed: int = bounded(0, "[0, inf)")
+    seed: int = field(default=0, metadata={"range": "[0, inf)"})
     """Torch and goal-draw seed."""
 
 
@@ -78,15 +77,15 @@ class DistillParams:
 
     benchmark: str = "MT10"
     """"MT10" or "MT50"."""
-    env_steps: int = bounded(100_000, "[1, inf)")
+    env_steps: int = field(default=100_000, metadata={"range": "[1, inf)"})
     """Training budget in env steps (rounded up to whole iterations)."""
     env: EnvParams = field(default_factory=EnvParams)
     dagger: DAggerConfig = field(default_factory=lambda: DAggerConfig(num_steps=50, gamma=0.99))
-    cycle: int = bounded(1, "[0, inf)")
+    cycle: int = field(default=1, metadata={"range": "[0, inf)"})
     """Which GSL cycle this distillation ends (reported in the summary; no effect on training)."""
-    checkpoint_every: int = bounded(10, "[1, inf)")
+    checkpoint_every: int = field(default=10, metadata={"range": "[1, inf)"})
     """Iterations between resumable checkpoints."""
-    seed: int = bounded(0, "[0, inf)")
+    seed: int = field(default=0, metadata={"range": "[0, inf)"})
     """Torch and goal-draw seed."""
 
 

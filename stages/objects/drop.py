@@ -6,7 +6,7 @@ Device-agnostic: on CUDA the stepping loop is captured in a CUDA graph.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import newton
@@ -17,23 +17,22 @@ from newton.solvers import SolverMuJoCo
 from sim.constants import TABLE_HALF_EXTENTS, TABLE_TOP_Z
 from sim.solver import mujoco_solver
 from stages.objects.artifact import Dataset
-from workflow.config import bounded
 
 
 @dataclass
 class DropSim:
     """Physics settings of the drop worlds."""
-    dt: float = bounded(1.0 / 240.0, "(0, inf)")
+    dt: float = field(default=1.0 / 240.0, metadata={"range": "(0, inf)"})
     """Physics step, seconds."""
-    friction: float = bounded(1.0, "[0, inf)")
+    friction: float = field(default=1.0, metadata={"range": "[0, inf)"})
     """Object and table friction coefficient."""
-    torsional_friction: float = bounded(0.01, "[0, inf)")
+    torsional_friction: float = field(default=0.01, metadata={"range": "[0, inf)"})
     """Torsional friction (condim 4), stops objects spinning in place."""
-    contacts_per_world: int = bounded(128, "[1, inf)")
+    contacts_per_world: int = field(default=128, metadata={"range": "[1, inf)"})
     """Rigid contact capacity per world (an object of many pieces lying flat needs ~4 per piece)."""
-    iterations: int = bounded(30, "[1, inf)")
+    iterations: int = field(default=30, metadata={"range": "[1, inf)"})
     """MuJoCo solver iterations."""
-    gap: float = bounded(0.005, "[0, inf)")
+    gap: float = field(default=0.005, metadata={"range": "[0, inf)"})
     """Speculative contact gap, metres."""
 
 

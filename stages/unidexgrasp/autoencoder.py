@@ -17,7 +17,6 @@ import torch
 
 from stages.algo.pointcloud_ae import AETrainConfig, AutoencoderConfig, PointCloudAE, chamfer_distance, train_autoencoder
 from stages.unidexgrasp.tasks import sample_arrays
-from workflow.config import bounded
 from workflow.stage import Stage
 
 CLOUD_SCALE = 4.0
@@ -32,9 +31,9 @@ class AutoencoderParams:
     """Encoder/decoder widths and latent size (paper: per-point MLP 1024-512-64)."""
     train: AETrainConfig = field(default_factory=AETrainConfig)
     """Optimiser, epochs, batch size, jitter."""
-    val_fraction: float = bounded(0.1, "[0, 1)")
+    val_fraction: float = field(default=0.1, metadata={"range": "[0, 1)"})
     """Held-out share of the samples for the reported validation Chamfer loss."""
-    max_train_clouds: int = bounded(20000, "[1, inf)")
+    max_train_clouds: int = field(default=20000, metadata={"range": "[1, inf)"})
     """Train on at most this many clouds (a random subset; all are encoded later)."""
 
 

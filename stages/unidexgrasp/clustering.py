@@ -9,14 +9,13 @@ ablations, the mean feature of each cluster) and `assignment (N,)` of every task
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
 from stages.algo.kmeans import KMeansConfig, assign, kmeans
 from stages.unidexgrasp.tasks import features_of, sample_arrays
-from workflow.config import bounded
 from workflow.stage import Stage
 
 METHODS = ("geo", "random", "category")
@@ -26,13 +25,13 @@ METHODS = ("geo", "random", "category")
 class ClusteringParams:
     """How the task space is split among specialists."""
 
-    n_clusters: int = bounded(20, "[1, inf)")
+    n_clusters: int = field(default=20, metadata={"range": "[1, inf)"})
     """Number of clusters / specialists (paper: N_clu = 20)."""
     method: str = "geo"
     """"geo" (K-Means over the features, paper), "random", or "category" (ablations)."""
-    n_init: int = bounded(4, "[1, inf)")
+    n_init: int = field(default=4, metadata={"range": "[1, inf)"})
     """K-Means restarts."""
-    seed: int = bounded(0, "[0, inf)")
+    seed: int = field(default=0, metadata={"range": "[0, inf)"})
     """K-Means / random-assignment seed."""
 
     def __post_init__(self):

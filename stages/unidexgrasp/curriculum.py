@@ -14,7 +14,6 @@ import torch
 
 from stages.algo.curriculum import GeoCurriculumConfig, category_curriculum, geo_curriculum, no_curriculum
 from stages.unidexgrasp.tasks import features_of, sample_arrays
-from workflow.config import bounded
 from workflow.stage import Stage
 
 KINDS = ("geo", "category", "none")
@@ -28,7 +27,7 @@ class CurriculumParams:
     """"geo" (GeoCurriculum, paper), "category" (UniDexGrasp's object curriculum) or "none"."""
     geo: GeoCurriculumConfig = field(default_factory=GeoCurriculumConfig)
     """GeoCurriculum level sizes before the final all-tasks level (paper: 1, 300, 900)."""
-    categories_per_level: tuple[int, ...] = bounded((1, 4), "[1, inf)")
+    categories_per_level: tuple[int, ...] = field(default=(1, 4), metadata={"range": "[1, inf)"})
     """Object curriculum: categories in each level after the first object."""
 
     def __post_init__(self):

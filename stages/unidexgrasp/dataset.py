@@ -4,7 +4,7 @@ dataset artifact format (stages/objects/artifact.py, docs/design.md "Dataset art
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Literal
 
@@ -15,7 +15,6 @@ from stages.objects.artifact import SPLITS, record, write_dataset
 from stages.objects.decompose import CoacdParams
 from stages.objects.importer import category_of, folder_hash, import_file, mesh_files, refused_links
 from stages.objects.procedural import generate, plan, stable_seed
-from workflow.config import bounded
 from workflow.stage import Stage
 
 PAPER_SCALES = (0.06, 0.08, 0.10, 0.12, 0.15)
@@ -28,23 +27,23 @@ DEFAULT_UNSEEN = ("bucket", "gear", "wrench", "stool", "snowman", "star_prism", 
 class DatasetParams:
     source: Literal["procedural", "folder"] = "procedural"
     """"procedural" (the built-in families) or "folder" (the meshes under `folder`)."""
-    seed: int = bounded(0, "[0, inf)")
+    seed: int = field(default=0, metadata={"range": "[0, inf)"})
     """Seed of the whole dataset (categories per slot, scales, every instance's shape)."""
-    n_train: int = bounded(3200, "[0, inf)")
+    n_train: int = field(default=3200, metadata={"range": "[0, inf)"})
     """Procedural: (object, scale) pairs in train (the paper: 3200)."""
-    n_test_seen: int = bounded(141, "[0, inf)")
+    n_test_seen: int = field(default=141, metadata={"range": "[0, inf)"})
     """Procedural: pairs in test_seen, new instances of train categories (the paper: 141)."""
-    n_test_unseen: int = bounded(100, "[0, inf)")
+    n_test_unseen: int = field(default=100, metadata={"range": "[0, inf)"})
     """Procedural: pairs in test_unseen, from held-out categories (the paper: 100)."""
     categories: tuple[str, ...] = ()
     """Procedural: the families to use (stages/objects/families.py); empty = all of them."""
     unseen_categories: tuple[str, ...] = DEFAULT_UNSEEN
     """Procedural: the families held out of train and test_seen, used only by test_unseen."""
-    scales: tuple[float, ...] = bounded(PAPER_SCALES, "(0, 1]")
+    scales: tuple[float, ...] = field(default=PAPER_SCALES, metadata={"range": "(0, 1]"})
     """Object bounding radii to draw from, metres (the paper's five)."""
-    scale_weights: tuple[float, ...] = bounded(PAPER_SCALE_WEIGHTS, "[0, inf)")
+    scale_weights: tuple[float, ...] = field(default=PAPER_SCALE_WEIGHTS, metadata={"range": "[0, inf)"})
     """Relative frequency of each scale (the paper's train histogram)."""
-    density: float = bounded(OBJECT_DENSITY, "(0, inf)")
+    density: float = field(default=OBJECT_DENSITY, metadata={"range": "(0, inf)"})
     """kg/m^3, uniform."""
     folder: str = ""
     """Folder source: the mesh directory (OBJ/STL/PLY/GLB; category = first sub-folder)."""
@@ -53,13 +52,13 @@ class DatasetParams:
     cache key; `with_folder_hash(params)` fills it in."""
     folder_unseen_categories: tuple[str, ...] = ()
     """Folder source: sub-folders whose meshes all go to test_unseen."""
-    folder_test_seen_fraction: float = bounded(0.0, "[0, 1)")
+    folder_test_seen_fraction: float = field(default=0.0, metadata={"range": "[0, 1)"})
     """Folder source: fraction of each other category's meshes put in test_seen (>= 1 stays in train)."""
-    scales_per_mesh: int = bounded(1, "[1, inf)")
+    scales_per_mesh: int = field(default=1, metadata={"range": "[1, inf)"})
     """Folder source: distinct scales each mesh is imported at (the paper reuses meshes at several)."""
-    coacd_threshold: float = bounded(0.08, "(0, 1]")
+    coacd_threshold: float = field(default=0.08, metadata={"range": "(0, 1]"})
     """Folder source: CoACD concavity threshold (the paper's 0.08)."""
-    coacd_max_pieces: int = bounded(32, "[1, inf)")
+    coacd_max_pieces: int = field(default=32, metadata={"range": "[1, inf)"})
     """Folder source: most convex pieces per mesh."""
 
 

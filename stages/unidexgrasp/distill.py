@@ -23,7 +23,6 @@ from stages.algo.vision_backbone import BackboneConfig
 from stages.unidexgrasp.envs import EnvParams, make_env
 from stages.unidexgrasp.grasp_ppo import PolicyParams
 from stages.unidexgrasp.tasks import features_of, task_table
-from workflow.config import bounded
 from workflow.stage import Stage
 
 
@@ -33,9 +32,9 @@ class DistillParams:
 
     student: str = "state"
     """A new student's kind when no `init` is given: "state" or "vision"."""
-    iterations: int = bounded(200, "[1, inf)")
+    iterations: int = field(default=200, metadata={"range": "[1, inf)"})
     """DAgger iterations (each num_worlds x dagger.num_steps env steps)."""
-    checkpoint_every: int = bounded(10, "[1, inf)")
+    checkpoint_every: int = field(default=10, metadata={"range": "[1, inf)"})
     """Iterations between resumable checkpoints."""
     env: EnvParams = field(default_factory=EnvParams)
     """Environment size."""
@@ -45,7 +44,7 @@ class DistillParams:
     """A new vision student's point-cloud backbone (transpn: paper; pointnet: ablation)."""
     policy: PolicyParams = field(default_factory=PolicyParams)
     """A new student's MLP sizes."""
-    seed: int = bounded(0, "[0, inf)")
+    seed: int = field(default=0, metadata={"range": "[0, inf)"})
     """Torch and environment seed."""
 
     def __post_init__(self):

@@ -14,21 +14,21 @@ from sim.hand_mjcf import HandConfig
 from sim.objects import ObjectSet, TaskTable
 from sim.pointcloud import CloudConfig
 from stages.unidexgrasp.tasks import object_set
-from workflow.config import bounded
+
 
 @dataclass
 class EnvParams:
     """The environment settings a stage chooses (the rest are sim.env.EnvConfig's defaults)."""
 
-    num_worlds: int = bounded(64, "[1, inf)")
+    num_worlds: int = field(default=64, metadata={"range": "[1, inf)"})
     """Parallel worlds."""
-    substeps: int = bounded(4, "[2, inf)")
+    substeps: int = field(default=4, metadata={"range": "[2, inf)"})
     """Physics substeps per 60 Hz control step (even)."""
-    solver_iterations: int = bounded(30, "[1, inf)")
+    solver_iterations: int = field(default=30, metadata={"range": "[1, inf)"})
     """SolverMuJoCo iterations."""
-    episode_length: int = bounded(200, "[1, inf)")
+    episode_length: int = field(default=200, metadata={"range": "[1, inf)"})
     """Control steps per episode (paper: 200)."""
-    cloud_resolution: int = bounded(CAMERA_RESOLUTION, "[1, inf)")
+    cloud_resolution: int = field(default=CAMERA_RESOLUTION, metadata={"range": "[1, inf)"})
     """Pixels per side of each fixed camera's image when the stage renders point clouds (paper: 256)."""
     hand: HandConfig = field(default_factory=HandConfig)
     """The hand (default: the built-in one); a pipeline's top-level `[env.hand]` sets every stage's."""

@@ -26,7 +26,6 @@ from stages.algo.kmeans import assign
 from stages.algo.training import team_env_steps
 from stages.unidexgrasp.envs import EnvParams, make_env
 from stages.unidexgrasp.tasks import features_of, sample_arrays, task_table
-from workflow.config import bounded
 from workflow.stage import Stage
 
 SPLITS = ("train", "test_seen", "test_unseen")
@@ -40,7 +39,7 @@ class EvalParams:
 
     name: str = ""
     """Row name in the report (the pipeline sets it: "SG1", "state GiGSL 1 generalist", ...)."""
-    order: int = bounded(0, "[0, inf)")
+    order: int = field(default=0, metadata={"range": "[0, inf)"})
     """Position in the pipeline; the report sorts its rows by it."""
     env: EnvParams = field(default_factory=lambda: EnvParams(num_worlds=64))
     """Worlds per batch of tasks."""
@@ -48,7 +47,7 @@ class EvalParams:
     """Record the first task's episode of each split (for the dashboard replay)."""
     record_cloud: bool = True
     """Record the point cloud too when the policy renders one."""
-    seed: int = bounded(0, "[0, inf)")
+    seed: int = field(default=0, metadata={"range": "[0, inf)"})
     """Environment seed (tasks are fixed; this only seeds internal sampling)."""
 
 

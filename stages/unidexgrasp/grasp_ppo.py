@@ -19,16 +19,15 @@ from stages.algo.training import train_resumable
 from stages.algo.vecenv import obs_dims
 from stages.unidexgrasp.envs import EnvParams, make_env
 from stages.unidexgrasp.tasks import features_of, task_table
-from workflow.config import bounded
 from workflow.stage import Stage
 
 @dataclass
 class PolicyParams:
     """A new state policy's network (the paper's sizes by default)."""
 
-    hidden: tuple[int, ...] = bounded((1024, 1024, 512, 512), "[1, inf)")
+    hidden: tuple[int, ...] = field(default=(1024, 1024, 512, 512), metadata={"range": "[1, inf)"})
     """Actor and critic MLP widths."""
-    init_std: float = bounded(0.8, "(0, inf)")
+    init_std: float = field(default=0.8, metadata={"range": "(0, inf)"})
     """Initial action std."""
     normalize_obs: bool = True
     """Running mean/std input normalisation (the reference had none: a deviation, see docs)."""
@@ -38,9 +37,9 @@ class PolicyParams:
 class GraspPPOParams:
     """PPO fine-tuning on a task subset."""
 
-    iterations: int = bounded(200, "[1, inf)")
+    iterations: int = field(default=200, metadata={"range": "[1, inf)"})
     """PPO iterations (each num_worlds x ppo.num_steps env steps)."""
-    checkpoint_every: int = bounded(10, "[1, inf)")
+    checkpoint_every: int = field(default=10, metadata={"range": "[1, inf)"})
     """Iterations between resumable checkpoints."""
     env: EnvParams = field(default_factory=EnvParams)
     """Environment size and options."""
@@ -51,7 +50,7 @@ class GraspPPOParams:
     freeze_backbone: bool = True
     """Vision policies: keep the point-cloud backbone and the state normaliser feeding it frozen while
     fine-tuning (paper)."""
-    seed: int = bounded(0, "[0, inf)")
+    seed: int = field(default=0, metadata={"range": "[0, inf)"})
     """Torch and environment seed."""
 
 
@@ -59,7 +58,7 @@ class GraspPPOParams:
 class LevelParams(GraspPPOParams):
     """PPO on one GeoCurriculum level."""
 
-    level: int = bounded(0, "[0, inf)")
+    level: int = field(default=0, metadata={"range": "[0, inf)"})
     """Curriculum level index (0 = the single most central task)."""
 
 

@@ -27,7 +27,6 @@ from stages.unidexgrasp.report import ReportParams, report_stage
 from stages.unidexgrasp.rest_poses import RestPoseParams, rest_poses_stage
 from stages.unidexgrasp.task_features import FeatureParams, task_features_stage
 from stages.unidexgrasp.task_samples import TaskSampleParams, task_samples_stage
-from workflow.config import bounded
 from workflow.graph import Graph, Node
 
 EVAL_SPLITS = ("train", "test_seen", "test_unseen")
@@ -37,9 +36,9 @@ EVAL_SPLITS = ("train", "test_seen", "test_unseen")
 class GiGSLParams:
     """Iterated generalist-specialist learning."""
 
-    max_iterations: int = bounded(3, "[1, inf)")
+    max_iterations: int = field(default=3, metadata={"range": "[1, inf)"})
     """Most GiGSL iterations (1 = the one-cycle GSL ablation)."""
-    min_improvement: float = bounded(0.005, "[-1, 1]")
+    min_improvement: float = field(default=0.005, metadata={"range": "[-1, 1]"})
     """Stop when train success improves by less than this (0.5 %)."""
     specialist: GraspPPOParams = field(default_factory=GraspPPOParams)
     """PPO fine-tuning of each specialist on its cluster."""
@@ -83,7 +82,7 @@ class UniDexConfig:
     curriculum: CurriculumParams = field(default_factory=CurriculumParams)
     state_ppo: LevelParams = field(default_factory=LevelParams)
     """PPO per curriculum level (each level fine-tunes the previous)."""
-    level_iterations: list[int] = bounded(interval="[1, inf)", default_factory=list)
+    level_iterations: list[int] = field(default_factory=list, metadata={"range": "[1, inf)"})
     """PPO iterations of each curriculum level, overriding `state_ppo.iterations` for the levels it
     names (the first level learns to grasp from scratch and needs the most; later ones fine-tune)."""
     gigsl: GiGSLParams = field(default_factory=GiGSLParams)

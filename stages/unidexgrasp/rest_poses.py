@@ -20,41 +20,40 @@ from artifacts.checkpoint import Checkpointer
 from sim.constants import TABLE_TOP_Z
 from stages.objects.artifact import Dataset, read_dataset, save_npz
 from stages.objects.drop import DropBatch, DropSim, place, quat_to_matrix, random_quats
-from workflow.config import bounded
 from workflow.keys import PHYSICS_PACKAGES
 from workflow.stage import Stage
 
 
 @dataclass
 class RestPoseParams:
-    drops_per_object: int = bounded(16, "[1, inf)")
+    drops_per_object: int = field(default=16, metadata={"range": "[1, inf)"})
     """Random-orientation drops per object (the paper drops each object many times in SAPIEN)."""
-    clearance: float = bounded(0.05, "[0, inf)")
+    clearance: float = field(default=0.05, metadata={"range": "[0, inf)"})
     """Drop height of the object's lowest point above the table top, metres (the paper: 1-2 m;
     a low drop settles sooner, and the random orientation is what spreads the poses)."""
-    settle_s: float = bounded(2.0, "(0, inf)")
+    settle_s: float = field(default=2.0, metadata={"range": "(0, inf)"})
     """Simulated seconds before the pose is read."""
-    check_s: float = bounded(1.0, "[0, inf)")
+    check_s: float = field(default=1.0, metadata={"range": "[0, inf)"})
     """Further seconds; a drop whose object moved more than `still_mm`/`still_deg` is discarded."""
-    still_mm: float = bounded(1.0, "(0, inf)")
+    still_mm: float = field(default=1.0, metadata={"range": "(0, inf)"})
     """Largest displacement during the check period of a kept drop, millimetres."""
-    still_deg: float = bounded(1.0, "(0, inf)")
+    still_deg: float = field(default=1.0, metadata={"range": "(0, inf)"})
     """Largest rotation during the check period of a kept drop, degrees."""
-    verify_s: float = bounded(1.0, "[0, inf)")
+    verify_s: float = field(default=1.0, metadata={"range": "[0, inf)"})
     """Each still drop is restarted from its settled pose (yaw removed, at rest, in the same world)
     and simulated this long; 0 skips it."""
-    verify_mm: float = bounded(5.0, "(0, inf)")
+    verify_mm: float = field(default=5.0, metadata={"range": "(0, inf)"})
     """A drop whose restarted pose moves more than this during verification is dropped, millimetres."""
-    verify_deg: float = bounded(5.0, "(0, inf)")
+    verify_deg: float = field(default=5.0, metadata={"range": "(0, inf)"})
     """A drop whose restarted pose rotates more than this during verification is dropped, degrees."""
-    dedupe_deg: float = bounded(10.0, "[0, 180]")
+    dedupe_deg: float = field(default=10.0, metadata={"range": "[0, 180]"})
     """Two poses of one object whose up directions (in the object frame) differ less than this,
     and whose heights differ less than 5 mm, are the same pose (up to yaw)."""
-    retries: int = bounded(2, "[0, inf)")
+    retries: int = field(default=2, metadata={"range": "[0, inf)"})
     """Extra drop rounds for objects that have no kept pose yet."""
-    max_worlds: int = bounded(4096, "[1, inf)")
+    max_worlds: int = field(default=4096, metadata={"range": "[1, inf)"})
     """Worlds per batch (bounded by device memory; the CPU is slow beyond a few dozen)."""
-    seed: int = bounded(0, "[0, inf)")
+    seed: int = field(default=0, metadata={"range": "[0, inf)"})
     """Seed of the drop orientations (object i's drops depend only on (seed, i, round))."""
     sim: DropSim = field(default_factory=DropSim)
     """Physics settings of the drop worlds."""

@@ -7,7 +7,7 @@ geometry feature). `source="policy"`: a vision policy's attention-pooled backbon
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -15,7 +15,6 @@ import torch
 from stages.algo.actor_critic import load_policy
 from stages.unidexgrasp.autoencoder import CLOUD_SCALE, load_autoencoder
 from stages.unidexgrasp.tasks import sample_arrays
-from workflow.config import bounded
 from workflow.stage import Stage
 
 
@@ -25,7 +24,7 @@ class FeatureParams:
 
     source: str = "autoencoder"
     """"autoencoder" (input `encoder` is an autoencoder artifact) or "policy" (a vision policy)."""
-    batch_size: int = bounded(256, "[1, inf)")
+    batch_size: int = field(default=256, metadata={"range": "[1, inf)"})
     """Clouds per forward pass."""
 
     def __post_init__(self):

@@ -15,7 +15,6 @@ import torch
 
 from sim.objects import TaskTable
 from stages.unidexgrasp.envs import EnvParams, make_env
-from workflow.config import bounded
 from workflow.stage import Stage
 
 SPLITS = ("train", "test_seen", "test_unseen")
@@ -27,12 +26,12 @@ class TaskSampleParams:
 
     split: str = "train"
     """Dataset split: train, test_seen or test_unseen."""
-    num_samples: int = bounded(256, "[1, inf)")
+    num_samples: int = field(default=256, metadata={"range": "[1, inf)"})
     """Tasks to draw (paper: 270k for train)."""
-    per_object: int = bounded(0, "[0, inf)")
+    per_object: int = field(default=0, metadata={"range": "[0, inf)"})
     """If > 0: exactly this many tasks per object of the split instead of num_samples at random
     (the evaluation protocol: several initial poses per object)."""
-    seed: int = bounded(0, "[0, inf)")
+    seed: int = field(default=0, metadata={"range": "[0, inf)"})
     """Sampling seed."""
     env: EnvParams = field(default_factory=lambda: EnvParams(num_worlds=64))
     """Rendering batch (worlds per reset)."""
