@@ -76,3 +76,25 @@ def test_cli_reports_config_errors(tmp_path, capsys):
     (tmp_path / "badpipe.toml").write_text('pipeline = "toy.nothing:build"\n')
     assert main(["status", str(tmp_path / "badpipe.toml"), "--store", str(tmp_path)]) == 2
     assert "toy.nothing" in capsys.readouterr().err
+
+
+def test_a_config_reaches_only_registered_pipelines_and_named_presets(tmp_path, monkeypatch):
+    """A pipeline that is not registered is refused before its module is imported (its top-level
+    code never runs); a preset name that climbs out of the preset folders is unknown."""
+    import os
+
+    from workflow.registry import registry
+
+    (tmp_path / "evil.py").write_text("import pathlib\npathlib.Path(__file__).with_name('ran').touch()\n"
+                                      "def build(cfg, g):\n    pass\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    (tmp_path / "c.toml").write_text('pipeline = "evil:build"\n')
+    with pytest.raises(ConfigError, match="not registered"):
+        load_config(str(tmp_path / "c.toml"))
+    assert not (tmp_path / "ran").exists()
+    write_config(tmp_path / "outside.toml")
+    climb = os.path.relpath(tmp_path / "outside", registry().experiments[0].presets)
+    (tmp_path / "p.toml").write_text(f'preset = "{climb}"\n')
+    for spec in (str(tmp_path / "p.toml"), climb):
+        with pytest.raises(ConfigError, match="unknown preset"):
+            load_config(spec)
