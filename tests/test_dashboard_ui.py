@@ -3,6 +3,7 @@
 One dashboard and one browser serve the whole module (start-up is the slow part).
 """
 
+import re
 import time
 from pathlib import Path
 
@@ -123,8 +124,12 @@ def test_replay_moves_the_object_and_exports_rrd(session, tmp_path):
     reader = rerun_chunk.RrdReader(out)
     assert [r.recording_id for r in reader.recordings()] == [f"{keys['eval'][:12]}-task0"]
     summary = str(reader.store().summary())
-    assert "/world/bodies/05_object rows=40" in summary and "Transform3D:translation" in summary
-    assert "/world/table/cloud rows=40" in summary
+
+    def rows(entity: str) -> int:  # rerun's batcher may split an entity's rows over chunks
+        return sum(int(m) for m in re.findall(rf"^{re.escape(entity)} rows=(\d+)", summary, flags=re.M))
+
+    assert rows("/world/bodies/05_object") == 40 and "Transform3D:translation" in summary
+    assert rows("/world/table/cloud") == 40
 
 
 def test_export_rrd_names_the_missing_episode(session, capsys):
