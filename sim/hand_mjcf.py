@@ -51,17 +51,17 @@ class HandMapping:
     """18 joint names (MJCF `name`), the finger action order: FF/MF/RF J4-J2, LF J5-J2, TH J5-J1."""
     fingertips: tuple[str, ...] = ()
     """5 body names, FF, MF, RF, LF, TH, whose tip points feed the reward, observations and contact sensors."""
-    tip_offsets: tuple[Vec3, ...] = ()
+    tip_offsets: tuple[Vec3, ...] = field(default=(), metadata={"range": "[-1, 1]"})
     """Tip point in each fingertip body's frame [m]; () = 0.02 m along local z for all five (the reference's)."""
     palm: str = ""
     """Body holding the palm-centre point of the reward and the observations."""
-    palm_point: Vec3 = (0.0, -0.02, 0.08)
+    palm_point: Vec3 = field(default=(0.0, -0.02, 0.08), metadata={"range": "[-1, 1]"})
     """Palm centre in the palm body's frame [m] (Shadow MJCF: the reference's 0.08 along z, 0.02 palm-side)."""
     root: str = ""
     """The file's root body, which the env's 6-DoF root moves ("" = whichever it is; named, it is checked)."""
-    root_quat: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+    root_quat: tuple[float, float, float, float] = field(default=(0.0, 0.0, 0.0, 1.0), metadata={"range": "[-1, 1]"})
     """Rotation (xyzw) applied to the file's root pose so the palm faces down (-z) and the fingers point to +x."""
-    grasp_pose_deg: dict[str, float] = field(default_factory=dict)
+    grasp_pose_deg: dict[str, float] = field(default_factory=dict, metadata={"range": "[-360, 360]"})
     """A closed power grasp, joint name -> degrees (others at rest): the scripted-grasp probe's target."""
 
 

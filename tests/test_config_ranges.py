@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import os
 import pkgutil
 import types
 import typing
@@ -24,11 +25,11 @@ from workflow.stage import Stage
 
 
 def _numeric(tp) -> bool:
-    """A number, an optional number, or a list/tuple of numbers (bool is not a number here)."""
+    """A number, an optional number, or a list, tuple or table of numbers (bool is not a number)."""
     if tp in (int, float):
         return True
-    if typing.get_origin(tp) in (typing.Union, types.UnionType, list, tuple):
-        return any(_numeric(a) for a in typing.get_args(tp) if a not in (type(None), Ellipsis))
+    if typing.get_origin(tp) in (typing.Union, types.UnionType, list, tuple, dict):
+        return any(_numeric(a) for a in typing.get_args(tp) if a not in (type(None), Ellipsis, str))
     return False
 
 
@@ -73,6 +74,8 @@ def test_every_preset_lies_inside_the_intervals():
     presets = list_presets()
     assert {"smoke", "paper", "mt10"} <= set(presets)
     for preset in presets:
+        if "menagerie" in preset and not os.environ.get("MUJOCO_MENAGERIE"):
+            continue  # its hand file lives in a mujoco_menagerie checkout (tests/test_sim_mjcf.py skips it too)
         assert range_problems(load_config(preset).cfg) == [], preset
 
 

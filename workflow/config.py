@@ -20,7 +20,7 @@ in maths (no import needed, so any package's dataclass can):
 
 and a value outside it (from a file, a preset, `--set`, or code building params for `g.node`) is
 an error naming the key, the value and the interval. The field may hold a number, an optional
-number, or a list/tuple of numbers (each must lie inside).
+number, or a list, tuple or table of numbers (each must lie inside).
 """
 
 from __future__ import annotations
@@ -112,6 +112,8 @@ def _numbers(v: Any) -> list:
         return [v]
     if isinstance(v, (list, tuple)):
         return [x for item in v for x in _numbers(item)]
+    if isinstance(v, dict):
+        return [x for item in v.values() for x in _numbers(item)]
     return []
 
 
