@@ -7,7 +7,9 @@ nodes in parallel) and returns the node's summary; that is what makes dynamic ex
     gen = g.node(distill_stage, cfg.distill, label="gigsl0.distill", inputs={"teachers": specs})
     if g.result(gen)["saturated"]: ...
 
-`g.flush()` runs everything declared and not yet resolved. In status mode (`workflow status`,
+`g.stored(key)` stands for an artifact already in the store (a trained policy named on the
+command line), so a graph can build on results it did not declare. `g.flush()` runs everything
+declared and not yet resolved. In status mode (`workflow status`,
 `--dry-run`) nothing runs: `g.result` answers from the cache, and where the result is not cached
 expansion stops (`Pending`) and the rest is reported as pending.
 """
@@ -85,6 +87,15 @@ class Node:
         for v in self.inputs.values():
             out += v if isinstance(v, list) else [v]
         return out
+
+
+@dataclasses.dataclass
+class StoredParams:
+    """A stored node has no params: its key names a published artifact."""
+
+
+def _never_run(ctx, inputs, params: StoredParams) -> dict:
+    raise RuntimeError("a stored node stands for a published artifact and is never computed")
 
 
 def _matches(node: Node, patterns: Iterable[str]) -> bool:
@@ -167,6 +178,21 @@ class Graph:
                 self.until_hits[p] = node
         if self.until and len(self.until_hits) == len(self.until):
             raise UntilReached(self.until_targets())
+        return node
+
+    def stored(self, key: str, *, label: str) -> Node:
+        """A node for the published artifact `key` (a full key): a hit at once, its summary read and
+        its files verified now, never recomputed (no params or code of this graph derive its key)."""
+        if label in self._by_name:
+            raise ValueError(f"node {label!r} is declared twice; a label must be unique")
+        art = self.store.open(key)  # StoreError if absent, CorruptArtifactError if its files fail
+        m = art.manifest
+        stage = Stage(str(m["stage"]), StoredParams, _never_run)
+        node = Node(label, stage, StoredParams(), None, {}, key, {}, {}, state="hit", summary=art.summary)
+        self.nodes.append(node)
+        self._by_name[label] = node
+        self._line("hit", node, f"stored {m['stage']} {m.get('label', '')}".rstrip())
+        self._record(node, state="hit", label=label, stage=stage.name, partition=None, key=key, duration_s=0.0)
         return node
 
     # ---- resolving
