@@ -13,9 +13,10 @@ _HERE = Path(__file__).resolve().parent
 EXPERIMENTS = (
     Experiment("unidexgrasp", pipelines=("stages.unidexgrasp.pipeline:build",),
                presets=_HERE / "unidexgrasp" / "presets", commands=("stages.unidexgrasp.cli:register",),
-               compare="stages.unidexgrasp.report:compare_row"),
+               compare="stages.unidexgrasp.report:compare_row", summary="stages.unidexgrasp.report:run_summary"),
     Experiment("metaworld", pipelines=("stages.metaworld.pipeline:build",),
-               presets=_HERE / "metaworld" / "presets", compare="stages.metaworld.report:compare_row"),
+               presets=_HERE / "metaworld" / "presets", compare="stages.metaworld.report:compare_row",
+               summary="stages.metaworld.report:run_summary"),
 )
 COMMANDS = ("dashboard.cli:register",)
 """Verbs of no experiment: `workflow dashboard` and `workflow export-rrd`."""

@@ -7,7 +7,8 @@ your own outside the repository. A registry module holds plain data, so reading 
     EXPERIMENTS = (Experiment("unidexgrasp", pipelines=("stages.unidexgrasp.pipeline:build",),
                               presets=Path(__file__).parent / "unidexgrasp" / "presets",
                               commands=("stages.unidexgrasp.cli:register",),
-                              compare="stages.unidexgrasp.report:compare_row"),)
+                              compare="stages.unidexgrasp.report:compare_row",
+                              summary="stages.unidexgrasp.report:run_summary"),)
     COMMANDS = ("dashboard.cli:register",)          # verbs that belong to no experiment
 
 A config may name only a registered pipeline, and a preset name resolves only to a file directly
@@ -49,6 +50,21 @@ class Experiment:
     compare: str | None = None
     """"module:function" of `compare_row(nodes) -> dict[str, str] | None`: one config's row of the
     `workflow compare` table from its status-resolved nodes (None: its result is not computed yet)."""
+    summary: str | None = None
+    """"module:function" of `run_summary(nodes) -> RunSummary | None`: what the end of `workflow run`
+    shows of the resolved nodes (the report artifact and its headline numbers)."""
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """The end of a `workflow run`: the experiment's report artifact and its headline numbers."""
+
+    report: str | None = None
+    """Key of the report artifact (None: the pipeline has none, or it was not reached)."""
+    report_file: str = "report.md"
+    """The report's main file inside the artifact."""
+    headline: tuple[str, ...] = ()
+    """A few lines of the main table's numbers, e.g. "state (SG1): train 12.5 %, ..."."""
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,8 @@ from artifacts.runs import RunRecord
 from artifacts.store import CorruptArtifactError, ReadOnlyStoreError, Store
 from workflow.config import LoadedConfig
 from workflow.executors import SerialExecutor, make_executor
-from workflow.graph import Graph, Pending, StageFailed, UntilReached
+from workflow.graph import Graph, Node, Pending, StageFailed, UntilReached
+from workflow.registry import RunSummary, import_function
 
 
 def _build(loaded: LoadedConfig, g: Graph, out: Callable[[str], None]) -> None:
@@ -27,6 +28,27 @@ def _build(loaded: LoadedConfig, g: Graph, out: Callable[[str], None]) -> None:
             g.result(n)
         return
     g.flush()
+
+
+def dashboard_command(store: Store) -> str:
+    """The command that opens the dashboard on `store`."""
+    return f"workflow dashboard --store {store.root}"
+
+
+def _summary_block(loaded: LoadedConfig, store: Store, nodes: list[Node], record: RunRecord,
+                   out: Callable[[str], None]) -> None:
+    """A run's last lines: its report file and headline numbers (from the experiment's `summary`
+    hook) and the dashboard command; the report's key goes into the run record (`workflow report`)."""
+    hook = loaded.experiment.summary
+    summary = import_function(hook, "summary")(nodes) if hook else None
+    summary = summary or RunSummary()
+    if summary.report:
+        out(f"report:    {store.object_dir(summary.report) / summary.report_file}")
+    for line in summary.headline:
+        out(f"  {line}")
+    out(f"dashboard: {dashboard_command(store)}")
+    record.data["summary"] = {"report": summary.report, "report_file": summary.report_file,
+                              "headline": list(summary.headline)}
 
 
 def run_config(loaded: LoadedConfig, store: Store, *, executor: str = "serial", jobs: int | None = None,
@@ -80,5 +102,6 @@ def run_config(loaded: LoadedConfig, store: Store, *, executor: str = "serial", 
         counts[n.state or "pending"] = counts.get(n.state or "pending", 0) + 1
     out(f"{len(g.nodes)} nodes: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())))
     if record:
+        _summary_block(loaded, store, g.nodes, record, out)
         record.finish("complete")
     return 0

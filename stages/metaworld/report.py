@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from workflow.registry import RunSummary
 from workflow.stage import Stage
 
 PAPER = {  # UniDexGrasp++ (ICCV 2023), Meta-World table: success % mean +- std
@@ -53,6 +54,16 @@ def compare_row(nodes: list) -> dict[str, str] | None:
     row.update({f"{METHODS[m]} success %": f"{r['success_mean']:.1f} ± {r['success_std']:.1f}"
                 for m, r in report.summary.items()})
     return row
+
+
+def run_summary(nodes: list) -> RunSummary | None:
+    """The end of `workflow run`: the report artifact and each method's success % (mean ± std over
+    seeds); None while the report is not computed."""
+    report = next((n for n in nodes if n.stage.name == report_stage.name), None)
+    if report is None or report.summary is None:
+        return None
+    return RunSummary(report=report.key, headline=tuple(
+        f"{METHODS[m]}: {r['success_mean']:.1f} ± {r['success_std']:.1f} % success" for m, r in report.summary.items()))
 
 
 def run_report(ctx, inputs, p: ReportParams) -> dict:

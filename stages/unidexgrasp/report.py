@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from artifacts.tables import markdown, write_csv
+from workflow.registry import RunSummary
 from workflow.stage import Stage
 
 SPLITS = ("train", "test_seen", "test_unseen")
@@ -62,6 +63,18 @@ def compare_row(nodes: list) -> dict[str, str] | None:
     final = final_rows(report.summary)
     return {f"{kind} {SPLIT_TITLES[s]}": _pct(final[kind]["success"].get(s)) if kind in final else "—"
             for kind in ("state", "vision") for s in SPLITS}
+
+
+def run_summary(nodes: list) -> RunSummary | None:
+    """The end of `workflow run`: the report artifact and the final state and vision generalists'
+    success per split (%); None while the report is not computed."""
+    report = next((n for n in nodes if n.stage.name == report_stage.name), None)
+    if report is None or report.summary is None:
+        return None
+    headline = tuple(f"{kind} ({row['name']}): " + ", ".join(f"{SPLIT_TITLES[s]} {_pct(row['success'].get(s))} %"
+                                                            for s in SPLITS)
+                     for kind, row in final_rows(report.summary).items())
+    return RunSummary(report=report.key, headline=headline)
 
 
 def category_table(row: dict) -> list[list[str]]:
