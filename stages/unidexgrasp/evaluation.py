@@ -3,7 +3,8 @@
 One episode per task, from a synchronised reset with the task's rest pose and yaw, deterministic
 actions; success = the object centre came within 5 cm of the goal at any step (paper protocol).
 Specialists are evaluated as a team: each task goes to the specialist of its nearest cluster
-centre (online assignment). A few episodes are recorded for the dashboard's replay.
+centre (online assignment). A few episodes are recorded for the dashboard's replay. The summary
+holds the success rate per split, and per category and per object of each split.
 
 Inputs: `policies` (one, or the specialists by partition), optional `clusters` (routing centres),
 `dataset`, `rest_poses`, and per split S in train/test_seen/test_unseen: `tasks_S` (task
@@ -47,6 +48,8 @@ class EvalParams:
     """Record the first task's episode of each split (for the dashboard replay)."""
     record_cloud: bool = True
     """Record the point cloud too when the policy renders one."""
+    record_objects: bool = False
+    """Also record the first task of every object (`workflow evaluate`: a replay of each object)."""
     seed: int = field(default=0, metadata={"range": "[0, inf)"})
     """Environment seed (tasks are fixed; this only seeds internal sampling)."""
 
@@ -127,7 +130,7 @@ def evaluate_tasks(team: Team, dataset, tasks: TaskTable, route: np.ndarray, par
 
 
 def per_category(categories: np.ndarray, success: np.ndarray) -> dict[str, list]:
-    """{category: [tasks, success rate]}."""
+    """{category (or any group name, e.g. an object's): [tasks, success rate]}."""
     return {str(c): [int((categories == c).sum()), float(success[categories == c].mean())]
             for c in np.unique(categories)}
 
@@ -147,19 +150,28 @@ def run(ctx, inputs, params: EvalParams) -> dict:
     route = np.concatenate([team.route(features_of(inputs.get(f"route_{sp}", inputs[f"features_{sp}"])),
                                        ctx.device).cpu().numpy() for sp in splits])
     sizes = [len(t) for t in tables]
-    record_at = set(np.cumsum([0] + sizes[:-1]).tolist()) if params.record else set()
+    starts = np.cumsum([0] + sizes[:-1])
+    record_at = set(starts.tolist()) if params.record else set()
+    if params.record_objects:
+        record_at |= {int(s + np.flatnonzero(t.object_index == o)[0]) for s, t in zip(starts, tables)
+                      for o in np.unique(t.object_index)}
     success, episodes, steps = evaluate_tasks(team, inputs["dataset"], concat_tasks(tables), route, params,
                                               ctx.device, ctx.progress, record_at, f"eval {params.name}")
     bounds = np.cumsum([0] + sizes)
+    names = np.array([o["name"] for o in inputs["dataset"].json("objects.json")])
+    result["per_object"], result["episodes"] = {}, {}
     for i, sp in enumerate(splits):
         ok = success[bounds[i]:bounds[i + 1]]
         result["success"][sp] = float(ok.mean())
         result["tasks"][sp] = int(len(ok))
         result["per_category"][sp] = per_category(sample_arrays(inputs[f"tasks_{sp}"], "category")["category"], ok)
+        result["per_object"][sp] = per_category(names[tables[i].object_index], ok)
         ctx.log.info("%s %s success %.3f over %d tasks", params.name, sp, ok.mean(), len(ok))
     for start, ep in episodes.items():
         i = int(np.searchsorted(bounds, start, side="right")) - 1
-        write_episode(ctx.out_dir, f"{splits[i]}_{start - bounds[i]}", ep)
+        name = f"{splits[i]}_{start - bounds[i]}"
+        write_episode(ctx.out_dir, name, ep)
+        result["episodes"][name] = str(names[tables[i].object_index[start - bounds[i]]])
     ctx.metrics.log({"iteration": 0, "env_steps": steps,
                      **{f"success/{sp}": v for sp, v in result["success"].items()}})
     result["env_steps"] = team_env_steps([a.summary for a in inputs["policies"]])
