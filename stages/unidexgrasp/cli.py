@@ -1,7 +1,8 @@
-"""`workflow import-meshes DIR [--name NAME]`: a mesh folder becomes a cached dataset artifact
-(the `dataset` stage with source "folder"); prints what was imported and what was skipped, why.
-The import is recorded as a run (`runs/<run_id>.json`, tagged with `--tag`), so `workflow gc`
-keeps the dataset like any other run's result."""
+"""The UniDexGrasp++ experiment's verbs: `workflow import-meshes DIR [--name NAME]` (a mesh folder
+becomes a cached dataset artifact: the `dataset` stage with source "folder"; prints what was
+imported and what was skipped, why; the import is recorded as a run, `runs/<run_id>.json` tagged
+with `--tag`, so `workflow gc` keeps the dataset like any other run's result), and `workflow
+evaluate` (stages/unidexgrasp/evaluate_cli.py)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,9 @@ from pathlib import Path
 
 def register(sub) -> None:
     from artifacts.store import add_store_arg
+    from stages.unidexgrasp import evaluate_cli
+
+    evaluate_cli.register(sub)
 
     p = sub.add_parser("import-meshes", help="import a folder of OBJ/STL/PLY/GLB meshes (category = sub-folder) "
                                               "as a dataset artifact")

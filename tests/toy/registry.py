@@ -3,6 +3,6 @@
 from workflow.registry import Experiment
 
 EXPERIMENTS = (
-    Experiment("toy", pipelines=("toy.pipeline:build", "test_ray_retry:build"),
+    Experiment("toy", pipelines=("toy.pipeline:build", "test_ray_retry:build", "toy.grasp:build"),
                compare="toy.pipeline:compare_row"),
 )

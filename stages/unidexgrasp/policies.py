@@ -1,0 +1,110 @@
+"""Naming a trained policy on the command line, and finding what it was trained with.
+
+A policy is named by a key prefix (`workflow ls` lists them) or by `CONFIG:LABEL`
+(`small:vision_gigsl1.distill`: that node of the config's pipeline, resolved from the cache like
+`workflow status`). What it was trained with (its task samples, rest poses, geometry features and
+the autoencoder behind them) is found through the store's lineage: the input keys its manifest
+records.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from artifacts.store import Store
+from workflow.config import from_dict
+
+POLICY_FILES = ("policy.pt", "policy.json")
+"""What makes an artifact a policy (stages.algo.actor_critic.save_policy writes both)."""
+
+
+class PolicyError(ValueError):
+    """A policy that cannot be named or used; the message names it and the fix."""
+
+
+@dataclass
+class PolicyRef:
+    """A policy artifact in a store."""
+
+    key: str
+    manifest: dict
+    config: dict
+    """Its policy.json: the ActorCriticConfig as a dict."""
+
+    @property
+    def vision(self) -> bool:
+        """True when the actor reads point clouds through a backbone."""
+        return self.config.get("backbone") is not None
+
+    @property
+    def kind(self) -> str:
+        return "vision" if self.vision else "state"
+
+    @property
+    def name(self) -> str:
+        """Its node name: `label` or `label[partition]`."""
+        m = self.manifest
+        label = str(m.get("label") or m.get("stage"))
+        return label if m.get("partition") is None else f"{label}[{m['partition']}]"
+
+    def describe(self) -> str:
+        return f"{self.key[:12]} ({self.kind} policy {self.name})"
+
+
+def _config_node_key(store: Store, spec: str) -> str:
+    """The key of node LABEL of config CONFIG (`spec` = "CONFIG:LABEL"), from the cache only."""
+    from workflow.config import load_config
+    from workflow.graph import Graph, Pending
+
+    config, label = spec.rsplit(":", 1)
+    loaded = load_config(config)
+    g = Graph(store, status_only=True, out=lambda s: None)
+    try:
+        loaded.build(loaded.cfg, g)
+    except Pending:
+        pass
+    g.flush()
+    node = next((n for n in g.nodes if n.name == label), None)
+    if node is None:
+        policies = sorted({n.name for n in g.nodes if n.stage.name in ("state_ppo", "specialist", "distill")})
+        raise PolicyError(f"config {config} has no node {label!r} (among the nodes its cached results declare); "
+                          f"policy nodes: {', '.join(policies) or '(none yet)'}")
+    if node.state != "hit":
+        raise PolicyError(f"{spec}: node {node.name} of config {config} is not computed in store {store.root}; "
+                          f"train it first: workflow run {config} --until {node.name}")
+    return node.key
+
+
+def resolve_policy(store: Store, spec: str) -> PolicyRef:
+    """The policy named by a key prefix or by "CONFIG:LABEL"; PolicyError (one line) if it is not one."""
+    key = _config_node_key(store, spec) if ":" in spec else store.resolve(spec)
+    art = store.open(key)
+    m = art.manifest
+    if not all(f in m.get("files", {}) for f in POLICY_FILES):
+        raise PolicyError(f"artifact {key[:12]} ({m.get('stage')} {m.get('label', '')}) is not a policy: it has no "
+                          f"{' / '.join(POLICY_FILES)}; name a state_ppo, specialist or distill artifact "
+                          f"(`workflow ls` lists them) or CONFIG:LABEL")
+    return PolicyRef(key, m, art.json("policy.json"))
+
+
+def upstream(store: Store, manifest: dict, *names: str) -> dict | None:
+    """The manifest reached from `manifest` through input `names[0]`, then `names[1]`, ...; None
+    where an input is not recorded or its artifact is not in the store."""
+    for name in names:
+        key = manifest.get("inputs", {}).get(name)
+        if not isinstance(key, str) or not store.has(key):
+            return None
+        manifest = store.manifest(key)
+    return manifest
+
+
+def params_of(cls: type, manifest: dict | None, field: str | None = None) -> Any:
+    """The `cls` dataclass of a manifest's params (or of its params' `field`); the defaults when the
+    manifest or the field is absent."""
+    if manifest is None:
+        return cls()
+    data = manifest.get("params", {})
+    if field is not None:
+        data = data.get(field)
+    return cls() if data is None else from_dict(cls, data)
