@@ -2,7 +2,7 @@
 becomes a cached dataset artifact: the `dataset` stage with source "folder"; prints what was
 imported and what was skipped, why; the import is recorded as a run, `runs/<run_id>.json` tagged
 with `--tag`, so `workflow gc` keeps the dataset like any other run's result), and `workflow
-evaluate` (stages/unidexgrasp/evaluate_cli.py)."""
+evaluate` / `workflow export-policy` (stages/unidexgrasp/evaluate_cli.py, export.py)."""
 
 from __future__ import annotations
 
@@ -13,9 +13,10 @@ from pathlib import Path
 
 def register(sub) -> None:
     from artifacts.store import add_store_arg
-    from stages.unidexgrasp import evaluate_cli
+    from stages.unidexgrasp import evaluate_cli, export
 
     evaluate_cli.register(sub)
+    export.register(sub)
 
     p = sub.add_parser("import-meshes", help="import a folder of OBJ/STL/PLY/GLB meshes (category = sub-folder) "
                                               "as a dataset artifact")

@@ -47,12 +47,17 @@ def make_env(dataset: Artifact, tasks: TaskTable, params: EnvParams, device: str
     used = np.unique(tasks.object_index)
     subset = ObjectSet([objects.objects[i] for i in used])
     tasks = replace(tasks, object_index=np.searchsorted(used, tasks.object_index))
-    cfg = EnvConfig(num_worlds=num_worlds or params.num_worlds, device=device, point_cloud=point_cloud,
-                    episode_length=params.episode_length, substeps=params.substeps,
-                    solver_iterations=params.solver_iterations, seed=seed,
-                    stagger_first_episode=stagger, cloud=CloudConfig(resolution=params.cloud_resolution),
-                    hand=params.hand)
-    return GraspEnv(cfg, subset, tasks)
+    return GraspEnv(env_config(params, device, point_cloud, seed, num_worlds, stagger), subset, tasks)
+
+
+def env_config(params: EnvParams, device: str | None, point_cloud: bool = False, seed: int = 0,
+               num_worlds: int | None = None, stagger: bool = False) -> EnvConfig:
+    """The full environment config of a stage's `EnvParams` (what `make_env` builds)."""
+    return EnvConfig(num_worlds=num_worlds or params.num_worlds, device=device, point_cloud=point_cloud,
+                     episode_length=params.episode_length, substeps=params.substeps,
+                     solver_iterations=params.solver_iterations, seed=seed,
+                     stagger_first_episode=stagger, cloud=CloudConfig(resolution=params.cloud_resolution),
+                     hand=params.hand)
 
 
 @dataclass
