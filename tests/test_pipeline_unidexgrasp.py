@@ -81,12 +81,17 @@ def test_every_training_stage_logs_the_reward_terms_and_the_overflow_share(smoke
             (node["label"], sorted(rows[0]))
 
 
-def test_second_run_is_all_cache_hits(smoke_store):
+def test_second_run_is_all_cache_hits_and_ends_naming_the_report_and_the_dashboard(smoke_store):
     r = workflow("run", "smoke", store=smoke_store)
     assert r.returncode == 0, r.stderr[-3000:]
     run = last_run(smoke_store)
     assert run["nodes"] and all(n["state"] == "hit" for n in run["nodes"].values()), \
         [k for k, n in run["nodes"].items() if n["state"] != "hit"]
+    report, state, vision, dashboard = r.stdout.splitlines()[-4:]
+    assert report.startswith("report:") and Path(report.split(None, 1)[1]).name == "report.md"
+    assert Path(report.split(None, 1)[1]).is_file()
+    assert state.startswith("  state (") and vision.startswith("  vision (") and "Train" in state, (state, vision)
+    assert dashboard == f"dashboard: workflow dashboard --store {smoke_store.absolute()}"
 
 
 def test_vision_backbone_change_keeps_the_state_part_cached(smoke_store):
