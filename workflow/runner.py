@@ -30,6 +30,19 @@ def _build(loaded: LoadedConfig, g: Graph, out: Callable[[str], None]) -> None:
     g.flush()
 
 
+def cached_nodes(loaded: LoadedConfig, store: Store) -> tuple[list[Node], bool]:
+    """The config's nodes resolved from the cache only, silently (what `workflow status` resolves),
+    and whether the build declared them all: expansion stops where a result it needs is not cached."""
+    g = Graph(store, status_only=True, out=lambda s: None)
+    complete = True
+    try:
+        loaded.build(loaded.cfg, g)
+    except Pending:
+        complete = False
+    g.flush()
+    return g.nodes, complete
+
+
 def dashboard_command(store: Store) -> str:
     """The command that opens the dashboard on `store`."""
     return f"workflow dashboard --store {store.root}"

@@ -55,19 +55,13 @@ class PolicyRef:
 def _config_node_key(store: Store, spec: str) -> str:
     """The key of node LABEL of config CONFIG (`spec` = "CONFIG:LABEL"), from the cache only."""
     from workflow.config import load_config
-    from workflow.graph import Graph, Pending
+    from workflow.runner import cached_nodes
 
     config, label = spec.rsplit(":", 1)
-    loaded = load_config(config)
-    g = Graph(store, status_only=True, out=lambda s: None)
-    try:
-        loaded.build(loaded.cfg, g)
-    except Pending:
-        pass
-    g.flush()
-    node = next((n for n in g.nodes if n.name == label), None)
+    nodes, _ = cached_nodes(load_config(config), store)
+    node = next((n for n in nodes if n.name == label), None)
     if node is None:
-        policies = sorted({n.name for n in g.nodes if n.stage.name in ("state_ppo", "specialist", "distill")})
+        policies = sorted({n.name for n in nodes if n.stage.name in ("state_ppo", "specialist", "distill")})
         raise PolicyError(f"config {config} has no node {label!r} (among the nodes its cached results declare); "
                           f"policy nodes: {', '.join(policies) or '(none yet)'}")
     if node.state != "hit":

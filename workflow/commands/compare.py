@@ -25,20 +25,15 @@ def register(sub) -> None:
 def compare_row(spec: str, store) -> dict[str, str] | None:
     """The config's row from the cache (its experiment's `compare_row`); None if not computed yet."""
     from workflow.config import ConfigError, load_config
-    from workflow.graph import Graph, Pending
     from workflow.registry import import_function
+    from workflow.runner import cached_nodes
 
     loaded = load_config(spec)
     if loaded.experiment.compare is None:
         raise ConfigError(f"config {spec}: experiment {loaded.experiment.name} registers no compare logic")
     row_of = import_function(loaded.experiment.compare, "compare")
-    g = Graph(store, status_only=True, out=lambda s: None)
-    try:
-        loaded.build(loaded.cfg, g)
-    except Pending:
-        return None
-    g.flush()
-    return row_of(g.nodes)
+    nodes, complete = cached_nodes(loaded, store)
+    return row_of(nodes) if complete else None
 
 
 def comparison_table(rows: dict[str, dict[str, str] | None]) -> list[list[str]]:

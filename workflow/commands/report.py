@@ -38,20 +38,14 @@ def _latest_report(store) -> tuple[str, str]:
 def _config_report(store, spec: str) -> tuple[str, str]:
     """(key, file) of the config's report, from the cache only."""
     from workflow.config import ConfigError, load_config
-    from workflow.graph import Graph, Pending
     from workflow.registry import import_function
+    from workflow.runner import cached_nodes
 
     loaded = load_config(spec)
     hook = loaded.experiment.summary
     if hook is None:
         raise ConfigError(f"config {spec}: experiment {loaded.experiment.name} registers no summary, so it has no report")
-    g = Graph(store, status_only=True, out=lambda s: None)
-    try:
-        loaded.build(loaded.cfg, g)
-    except Pending:
-        pass
-    g.flush()
-    summary = import_function(hook, "summary")(g.nodes)
+    summary = import_function(hook, "summary")(cached_nodes(loaded, store)[0])
     if summary is None or summary.report is None:
         raise ConfigError(f"config {spec}: its report is not computed in store {store.root} "
                           f"(`workflow status {spec}` shows what is missing; `workflow run {spec}` makes it)")
