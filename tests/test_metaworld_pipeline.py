@@ -38,6 +38,12 @@ def test_mt10_smoke_runs_then_is_all_hits(tmp_path, capsys):
     assert {n["state"] for n in second["nodes"].values()} == {"hit"} and set(second["nodes"]) == set(first["nodes"])
     out = capsys.readouterr().out
     assert out.count("  hit ") == len(first["nodes"]) and "  run " not in out
+    *_, report_line, ppo, gsl, igsl_line, dashboard = out.splitlines()   # the run's last lines
+    assert report_line == f"report:    {store.absolute() / 'objects' / report['key'][:2] / report['key'] / 'report.md'}"
+    assert [ppo, gsl, igsl_line] == [f"  {m}: {summary[k]['success_mean']:.1f} ± {summary[k]['success_std']:.1f} % success"
+                                     for k, m in (("ppo", "PPO (multi-task)"), ("gsl", "GSL (one cycle)"),
+                                                  ("igsl", "iGSL (to saturation)"))]
+    assert dashboard == f"dashboard: workflow dashboard --store {store.absolute()}"
 
     one_seed = tmp_path / "mt10_one_seed.toml"
     one_seed.write_text('preset = "mt10_smoke"\nseeds = [0]\n')

@@ -62,8 +62,9 @@ def run_summary(nodes: list) -> RunSummary | None:
     report = next((n for n in nodes if n.stage.name == report_stage.name), None)
     if report is None or report.summary is None:
         return None
+    rows = report.summary
     return RunSummary(report=report.key, headline=tuple(
-        f"{METHODS[m]}: {r['success_mean']:.1f} ± {r['success_std']:.1f} % success" for m, r in report.summary.items()))
+        f"{METHODS[m]}: {rows[m]['success_mean']:.1f} ± {rows[m]['success_std']:.1f} % success" for m in METHODS if m in rows))
 
 
 def run_report(ctx, inputs, p: ReportParams) -> dict:
