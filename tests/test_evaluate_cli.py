@@ -97,8 +97,8 @@ def test_refusals_are_one_line(toy_policies, meshes, tmp_path, capsys):
     (junk / "broken.obj").write_text("v 0 0 0\nthis is not an obj file\n")
     (junk / "empty.stl").write_bytes(b"")
     rc, out, err = evaluate(capsys, keys[toy_policies["vision"]][:10], junk, store)
-    lines = err.splitlines()
-    assert rc == 2 and lines[0].startswith("error: no usable mesh") and len(lines) == 3, err
+    lines = err[err.index("error: "):].splitlines()      # after the import stage's progress bar
+    assert rc == 2 and "no usable mesh" in lines[0] and len(lines) == 3, err
     assert any("empty.stl: empty file" in ln for ln in lines) and any("broken.obj" in ln for ln in lines)
     rc, out, err = evaluate(capsys, keys[toy_policies["vision"]][:10], tmp_path / "nowhere", store)
     assert rc == 2 and err.count("\n") == 1 and "does not exist" in err

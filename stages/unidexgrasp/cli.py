@@ -34,22 +34,35 @@ def register(sub) -> None:
     p.set_defaults(func=main)
 
 
+def refuse(message: str, details: list[str] = ()) -> int:
+    """Print a refusal (one line, then any per-item lines) on stderr; the exit code 2."""
+    print(f"error: {message}", file=sys.stderr)
+    for line in details:
+        print(f"  {line}", file=sys.stderr)
+    return 2
+
+
+def folder_problem(folder: Path) -> tuple[str, list[str]] | None:
+    """(refusal, the links refused) when `folder` is no folder or holds no mesh file to read."""
+    from stages.objects.importer import MESH_SUFFIXES, mesh_files, refused_links
+
+    if not folder.is_dir():
+        return f"mesh folder {folder} does not exist or is not a directory", []
+    if not mesh_files(folder):
+        return (f"no readable mesh file ({', '.join(MESH_SUFFIXES)}) under {folder}",
+                [f"skipped  {rel}: {reason}" for rel, reason in refused_links(folder)])
+    return None
+
+
 def main(args: argparse.Namespace) -> int:
     from artifacts.runs import RunRecord
     from artifacts.store import Store
-    from stages.objects.importer import MESH_SUFFIXES, mesh_files, refused_links
     from stages.unidexgrasp.dataset import DatasetParams, dataset_stage, with_folder_hash
     from workflow.graph import Graph, StageFailed
 
     folder = args.folder.resolve()
-    if not folder.is_dir():
-        print(f"error: mesh folder {args.folder} does not exist or is not a directory", file=sys.stderr)
-        return 2
-    if not mesh_files(folder):
-        print(f"error: no readable mesh file ({', '.join(MESH_SUFFIXES)}) under {args.folder}", file=sys.stderr)
-        for rel, reason in refused_links(folder):
-            print(f"  skipped  {rel}: {reason}", file=sys.stderr)
-        return 2
+    if (problem := folder_problem(args.folder)) is not None:
+        return refuse(*problem)
     params = with_folder_hash(DatasetParams(source="folder", folder=str(folder), seed=args.seed,
                                             scales_per_mesh=args.scales_per_mesh,
                                             folder_test_seen_fraction=args.test_seen_fraction,

@@ -47,33 +47,6 @@ def register(sub) -> None:
     p.set_defaults(func=main)
 
 
-def _refuse(message: str, details: list[str] = ()) -> int:
-    print(f"error: {message}", file=sys.stderr)
-    for line in details:
-        print(f"  {line}", file=sys.stderr)
-    return 2
-
-
-def _unusable_folder(folder: Path) -> tuple[str, list[str]] | None:
-    """(refusal, per-file reasons) when the folder holds no mesh file that loads; None otherwise.
-    Loading only (no decomposition), so a good file costs a parse here and its import once."""
-    from stages.objects.importer import MESH_SUFFIXES, load_mesh, mesh_files
-
-    if not folder.is_dir():
-        return f"mesh folder {folder} does not exist or is not a directory", []
-    files = mesh_files(folder)
-    if not files:
-        return f"no mesh file ({', '.join(MESH_SUFFIXES)}) under {folder}", []
-    reasons = []
-    for path in files:
-        try:
-            load_mesh(path)
-            return None
-        except ValueError as e:
-            reasons.append(f"skipped  {path.relative_to(folder).as_posix()}: {e}")
-    return f"no usable mesh under {folder}: all {len(files)} file(s) fail to load", reasons
-
-
 def _check_counts(args: argparse.Namespace) -> str | None:
     for flag, value in (("--poses", args.poses), ("--worlds", args.worlds), ("--episode-length", args.episode_length)):
         if value < 1:
@@ -84,28 +57,34 @@ def _check_counts(args: argparse.Namespace) -> str | None:
 def main(args: argparse.Namespace) -> int:
     from artifacts.runs import RunRecord
     from artifacts.store import CorruptArtifactError, Store
+    from stages.unidexgrasp.cli import folder_problem, refuse
     from stages.unidexgrasp.policies import PolicyError, resolve_policy
     from workflow.graph import Graph, StageFailed
 
     if (bad := _check_counts(args)) is not None:
-        return _refuse(bad)
+        return refuse(bad)
     store = Store(args.store)
     try:
         policy = resolve_policy(store, args.policy)
     except PolicyError as e:
-        return _refuse(str(e))
+        return refuse(str(e))
     if policy.vision and args.no_clouds:
-        return _refuse(f"{policy.describe()} reads point clouds, so it cannot run with --no-clouds; drop --no-clouds")
+        return refuse(f"{policy.describe()} reads point clouds, so it cannot run with --no-clouds; drop --no-clouds")
+    if (problem := folder_problem(args.objects)) is not None:
+        return refuse(*problem)
     folder = args.objects.resolve()
-    if (unusable := _unusable_folder(folder)) is not None:
-        return _refuse(*unusable)
+    store.prepare()
     record = RunRecord(store.runs_dir, f"evaluate {policy.name}", [], args.argv)
     g = Graph(store, record=record)
     try:
         result = _evaluate(g, store, policy, folder, args)
-    except (StageFailed, CorruptArtifactError, PolicyError) as e:
+    except StageFailed as e:
+        record.finish("failed", error=e.error)
+        # the folder's import: its own lines name every file skipped and why; elsewhere the traceback helps
+        return refuse(e.message if e.node.stage.name == "dataset" else str(e))
+    except (CorruptArtifactError, PolicyError) as e:
         record.finish("failed", error=str(e))
-        return _refuse(str(e))
+        return refuse(str(e))
     except BaseException as e:
         record.finish("interrupted" if isinstance(e, KeyboardInterrupt) else "failed", error=repr(e))
         raise
@@ -121,6 +100,7 @@ def _evaluate(g, store, policy, folder: Path, args: argparse.Namespace):
     from dataclasses import replace
 
     from stages.objects.artifact import SPLITS
+    from stages.unidexgrasp.cli import refuse
     from stages.unidexgrasp.dataset import DatasetParams, dataset_stage, with_folder_hash
     from stages.unidexgrasp.envs import EnvParams
     from stages.unidexgrasp.evaluation import EvalParams, evaluation_stage
@@ -151,7 +131,7 @@ def _evaluate(g, store, policy, folder: Path, args: argparse.Namespace):
     objects = store.open(dataset.key).json("objects.json")
     splits = [s for s in SPLITS if any(o["split"] == s and i in posed for i, o in enumerate(objects))]
     if not splits:
-        _refuse(f"no object of {folder} settled into a rest pose on the table, so there is nothing to evaluate "
+        refuse(f"no object of {folder} settled into a rest pose on the table, so there is nothing to evaluate "
                 f"(rest poses {rest.key[:12]}: `workflow show {rest.key[:12]}`)")
         return None
     samples_env = replace(params_of(EnvParams, upstream(store, m, "samples"), "env"), num_worlds=args.worlds)

@@ -9,11 +9,15 @@ records.
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import typing
 from dataclasses import dataclass
 from typing import Any
 
 from artifacts.store import Store
 from workflow.config import from_dict
+from workflow.keys import canonical_json
 
 POLICY_FILES = ("policy.pt", "policy.json")
 """What makes an artifact a policy (stages.algo.actor_critic.save_policy writes both)."""
@@ -93,12 +97,31 @@ def upstream(store: Store, manifest: dict, *names: str) -> dict | None:
     return manifest
 
 
+def _given(cls: type, data: dict) -> dict:
+    """`data` less the fields a `cls` computes itself (init=False, e.g. a hand's file digest)."""
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for f in dataclasses.fields(cls):
+        if f.init and f.name in data:
+            v = data[f.name]
+            out[f.name] = _given(hints[f.name], v) if dataclasses.is_dataclass(hints[f.name]) and isinstance(v, dict) else v
+    return out
+
+
 def params_of(cls: type, manifest: dict | None, field: str | None = None) -> Any:
     """The `cls` dataclass of a manifest's params (or of its params' `field`); the defaults when the
-    manifest or the field is absent."""
+    manifest or the field is absent. PolicyError when they no longer rebuild to what was recorded
+    (a field it computes, such as a hand file's digest, came out different: the file changed)."""
     if manifest is None:
         return cls()
     data = manifest.get("params", {})
     if field is not None:
         data = data.get(field)
-    return cls() if data is None else from_dict(cls, data)
+    if data is None:
+        return cls()
+    params = from_dict(cls, _given(cls, data))
+    if json.loads(canonical_json(dataclasses.asdict(params))) != data:
+        where = f"{manifest.get('label')}'s params" + (f" {field}" if field else "")
+        raise PolicyError(f"{where} ({manifest['key'][:12]}) no longer rebuild to what was recorded: a file they "
+                          f"name (a hand, a mesh folder) changed since; restore it to use this artifact's settings")
+    return params
