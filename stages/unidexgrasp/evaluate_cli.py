@@ -111,16 +111,13 @@ def _evaluate(g, store, policy, folder: Path, args: argparse.Namespace):
 
     m = policy.manifest
     features_m = upstream(store, m, "features")
-    encoder = None
-    if not policy.vision:
-        encoder_m = upstream(store, features_m, "encoder") if features_m else None
-        if encoder_m is None:
-            raise PolicyError(f"{policy.describe()} reads geometry features from an autoencoder that is not in "
-                              f"store {store.root} (its lineage: `workflow lineage {policy.key[:12]}`); evaluate it "
-                              f"in the store it was trained in")
+    encoder_m = upstream(store, features_m, "encoder") if features_m else None
+    if not policy.vision and encoder_m is None:
+        raise PolicyError(f"{policy.describe()} reads geometry features from an autoencoder that is not in "
+                          f"store {store.root} (its lineage: `workflow lineage {policy.key[:12]}`); evaluate it "
+                          f"in the store it was trained in")
     pol = g.stored(policy.key, label="policy")
-    if not policy.vision:
-        encoder = g.stored(encoder_m["key"], label="policy.autoencoder")
+    encoder = pol if policy.vision else g.stored(encoder_m["key"], label="policy.autoencoder")
     base = f"import.{folder.name}"
     dataset = g.node(dataset_stage, with_folder_hash(DatasetParams(source="folder", folder=str(folder))), label=base)
     data = g.result(dataset)
@@ -143,7 +140,7 @@ def _evaluate(g, store, policy, folder: Path, args: argparse.Namespace):
                        label=f"{base}.eval_tasks.{s}", inputs={"dataset": dataset, "rest_poses": rest})
         split_inputs[f"tasks_{s}"] = tasks
         split_inputs[f"features_{s}"] = g.node(task_features_stage, features, label=f"{base}.eval_features.{s}",
-                                               inputs={"samples": tasks, "encoder": pol if policy.vision else encoder})
+                                               inputs={"samples": tasks, "encoder": encoder})
     env = replace(params_of(EnvParams, m, "env"), num_worlds=args.worlds, episode_length=args.episode_length)
     params = EvalParams(name=f"{policy.name} on {folder.name}", env=env, record_objects=True)
     node = g.node(evaluation_stage, params, label=f"eval.{folder.name}.{policy.name}",

@@ -72,7 +72,7 @@ def input_groups(ac) -> list[str]:
 
 
 def _input_layout(ac, groups: list[str], policy_manifest: dict) -> list[dict]:
-    from sim.observations import ROBOT_SLICES
+    from sim.observations import robot_slices
 
     out = []
     for g in groups:
@@ -84,8 +84,9 @@ def _input_layout(ac, groups: list[str], policy_manifest: dict) -> list[dict]:
                      "meaning": "point labels: 0 hand, 1 object, -1 no point (masked out)"}
         else:
             entry = {"shape": [-1, ac.actor_spec.dims[g]], "dtype": "float32"}
-            if g == "robot":
-                entry["slices"] = {k: [s.start, s.stop] for k, s in ROBOT_SLICES.items()}
+            if g == "robot":  # three blocks of the hand's finger DoFs (22 for the built-in hand), then fixed ones
+                fingers = (ac.actor_spec.dims[g] - robot_slices(0)["prev_action"].stop) // 3
+                entry["slices"] = {k: [s.start, s.stop] for k, s in robot_slices(fingers).items()}
             elif g == "object":
                 entry["slices"] = {k: list(v) for k, v in OBJECT_SLICES.items()}
             elif g == "geometry":
