@@ -8,7 +8,6 @@ the Newton state; there is no per-world Python loop and no host synchronisation 
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -110,6 +109,55 @@ def _accumulate_overflow(per_world: wp.array(dtype=wp.int32), bits: int,
         wp.atomic_add(acc, 0, 1)
 
 
+class _HostClock:
+    """The host's mirror of the per-world episode clock `progress`, so that step() knows without
+    waiting for the device whether any world times out this step (only then does it draw tasks, swap
+    objects and build `final_obs`).
+
+    It counts one per step and re-reads the device clock `lag` steps late through a ring of copies
+    (pinned memory written asynchronously, one event each, on CUDA), which picks up the worlds the
+    device restarted on its own (non-finite resets). Waiting for a copy `lag` steps old never waits
+    for the current step's work; within those steps a restarted world's old timeout may still be
+    predicted, which only costs a swap that swaps nothing.
+    """
+
+    def __init__(self, num_worlds: int, episode_length: int, device: torch.device, lag: int):
+        self.length, self.lag = episode_length, lag
+        pinned = device.type == "cuda"
+        self._copies = [torch.zeros(num_worlds, dtype=torch.long, pin_memory=pinned) for _ in range(lag + 1)]
+        self._events = [torch.cuda.Event() if pinned else None for _ in range(lag + 1)]
+        self.set(np.zeros(num_worlds, np.int64))
+
+    def set(self, clock: np.ndarray) -> None:
+        """Start from a known clock (W,) (after a reset): earlier device copies no longer apply."""
+        self.clock = np.asarray(clock, np.int64).copy()
+        self._queued = 0
+
+    def tick(self) -> np.ndarray:
+        """Advance one step; returns the bool mask (W,) of the worlds timing out now (their clock restarts)."""
+        self.clock += 1
+        out = self.clock >= self.length
+        self.clock[out] = 0
+        return out
+
+    def observe(self, progress: torch.Tensor) -> None:
+        """Queue a copy of the device clock after this step's resets; fold in the one `lag` steps old."""
+        n = self.lag + 1
+        self._copies[self._queued % n].copy_(progress, non_blocking=True)
+        if self._events[0] is not None:
+            self._events[self._queued % n].record()
+        self._queued += 1
+        if self._queued > self.lag:
+            old = (self._queued - 1 - self.lag) % n
+            if self._events[old] is not None:
+                self._events[old].synchronize()
+            self.clock = (self._copies[old].numpy() + self.lag) % self.length
+
+
+CLOCK_LAG_CUDA = 4
+"""Steps by which the host's episode clock re-reads the device's on CUDA (on CPU it reads it at once)."""
+
+
 def _on_env_stream(method):
     """Run a public method with torch on Warp's stream of the env's device (CUDA), ordered after the
     caller's stream and before the caller's later work, without a host synchronisation."""
@@ -148,6 +196,8 @@ class GraspEnv:
             self._build()
         self._init_torch(tasks)
         wp.synchronize_device(self.wp_device)
+        self._clock = _HostClock(self.num_worlds, config.episode_length, self.device,
+                                 CLOCK_LAG_CUDA if self.wp_device.is_cuda else 0)
         self._graph = None
         self._cloud = None
         if config.point_cloud:
@@ -247,25 +297,26 @@ class GraspEnv:
         per world by `task_ids` (W,) (evaluation of chosen tasks)."""
         self._reset_worlds(self._all, new_task=self._all, any_new=True, task_ids=task_ids)
         self._object_selected = True
-        self._clock = np.zeros(self.num_worlds, np.int64)
+        clock = np.zeros(self.num_worlds, np.int64)
         if self.cfg.stagger_first_episode:
             k = self.cfg.stagger_period
             slots = max(self.cfg.episode_length // k, 1)
-            self._clock = np.random.default_rng(self.cfg.seed).integers(0, slots, self.num_worlds) * k
-        self.progress.copy_(torch.from_numpy(self._clock))
+            clock = np.random.default_rng(self.cfg.seed).integers(0, slots, self.num_worlds) * k
+        self._clock.set(clock)
+        self.progress.copy_(torch.from_numpy(clock))
         return self._observe()
 
     @_on_env_stream
     def step(self, actions: torch.Tensor):
-        """Apply actions (W, 24) in (-1, 1), advance 1/60 s; returns obs, reward (W,), done (W,), info."""
+        """Apply actions (W, 24) in (-1, 1), advance 1/60 s; returns obs, reward (W,), done (W,), info.
+        On steps where some world times out, info["final_obs"] holds every world's observation before
+        the resets (the s' that PPO bootstraps a timed-out world from; zeros for non-finite worlds)."""
         a = torch.nan_to_num(torch.as_tensor(actions, device=self.device, dtype=torch.float32), 0.0).clamp(-1.0, 1.0)
         self._apply_actions(a)
         self._simulate()
         self.prev_action.copy_(a)
         self.progress += 1
-        self._clock += 1
-        any_timeout = bool((self._clock >= self.cfg.episode_length).any())
-        self._clock[self._clock >= self.cfg.episode_length] = 0
+        any_timeout = bool(self._clock.tick().any())
         terms = self.compute_reward_terms(a)
         obj_pos = self.body_q[:, self.scene.object_body, :3] - self.table_centre
         reward = total_reward(self.cfg.reward, terms)
@@ -282,7 +333,10 @@ class GraspEnv:
         reward = torch.where(finite, reward, torch.zeros_like(reward))
         self.nonfinite_resets += (~finite).sum()
         info["nonfinite_resets"] = self.nonfinite_resets.clone()
+        if any_timeout:
+            info["final_obs"] = self._final_obs(finite)
         self._reset_worlds(done, new_task=timeout, any_new=any_timeout)
+        self._clock.observe(self.progress)
         return self._observe(), reward, done, info
 
     # ---------------------------------------------------------------- internals
@@ -334,6 +388,11 @@ class GraspEnv:
             "tip_pos": points_on_bodies(tips, self.tip_offsets),
         }
 
+    def _final_obs(self, finite: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The observation before this step's resets, zeroed in the worlds that went non-finite (W,)."""
+        return {k: torch.where(finite.view(-1, *[1] * (v.dim() - 1)), v, torch.zeros_like(v))
+                for k, v in self._observe().items()}
+
     def _observe(self) -> dict[str, torch.Tensor]:
         st = self._state()
         bq, bqd = st["body_q"], self.body_qd
@@ -360,8 +419,7 @@ class GraspEnv:
         others are untouched, bit for bit); returns observations of all worlds."""
         mask = torch.as_tensor(worlds, dtype=torch.bool, device=self.device)
         self._reset_worlds(mask, new_task=torch.zeros_like(mask), any_new=False)
-        self.progress.masked_fill_(mask, 0)
-        self._clock[mask.cpu().numpy()] = 0
+        self._clock.set(self.progress.cpu().numpy())
         return self._observe()
 
     @_on_env_stream
@@ -373,9 +431,10 @@ class GraspEnv:
 
     def _reset_worlds(self, mask: torch.Tensor, new_task: torch.Tensor, any_new: bool,
                       task_ids: torch.Tensor | None = None):
-        """Reset the worlds in `mask` (W,) bool to their task's start; those also in `new_task` first draw a
-        task by the weights and swap their object (body variants). `any_new` is the host's knowledge (from
-        the episode clock) that some world times out; without it the object swap is skipped. No host sync."""
+        """Reset the worlds in `mask` (W,) bool to their task's start and restart their episode clock; those
+        also in `new_task` first draw a task by the weights and swap their object (body variants). `any_new`
+        is the host's knowledge (from its episode clock) that some world times out; without it the object
+        swap is skipped. No host sync."""
         W = self.num_worlds
         if any_new:
             drawn = torch.multinomial(self.task_weights, W, replacement=True, generator=self.generator)
@@ -401,7 +460,7 @@ class GraspEnv:
             art_mask = wp.from_torch(mask[self._art_world].contiguous())
             newton.eval_fk(self.model, self.states[0].joint_q, self.states[0].joint_qd, self.states[0], mask=art_mask)
         self.tip_force.masked_fill_(mask[:, None, None], 0.0)   # the sensor's last reading (NaN after a blow-up)
-        self.progress.masked_fill_(new_task & mask, 0)
+        self.progress.masked_fill_(mask, 0)
         self.success &= ~mask
         self.prev_action.masked_fill_(m, 0.0)
 

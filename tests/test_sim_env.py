@@ -128,8 +128,10 @@ def test_a_good_mesh_passes():
 
 
 def test_nonfinite_world_is_reset_and_counted_without_touching_the_others():
+    """A world whose state turns NaN restarts its task with a fresh episode clock: it times out a full
+    episode later (and then draws a new task), while the other worlds keep their own schedule."""
     objs = _objects()
-    env = _env(objs, TaskTable.upright(objs))
+    env = _env(objs, TaskTable.upright(objs), episode_length=8)
     env.set_task_weights([0.0, 1.0, 0.0])
     env.reset()
     assert (env.task_id == 1).all()                         # tasks drawn by the weights
@@ -139,14 +141,69 @@ def test_nonfinite_world_is_reset_and_counted_without_touching_the_others():
     step = env._simulate
     env._simulate = lambda: (step(), env.tip_force[1].fill_(float("nan")))   # and so does its contact sensor
     obs, reward, done, info = env.step(torch.zeros(3, NUM_ACTIONS))
+    env._simulate = step
     assert int(info["nonfinite_resets"]) == 1 and done.tolist() == [False, True, False]
     assert torch.isfinite(env.joint_q).all() and torch.isfinite(reward).all()
     assert all(torch.isfinite(v.float()).all() for v in obs.values())    # no NaN reaches a policy's input
     hand = env.scene.hand.coord_count
     assert torch.equal(env.joint_q[1, :hand], env.default_q[:hand])       # world 1 restarted its task
     assert not torch.equal(env.joint_q[0, :hand], env.default_q[:hand])   # the others stepped on
-    assert int(env.progress[1]) == 4                                      # its episode clock kept running
+    assert env.progress.tolist() == [4, 0, 4]                             # with a fresh episode clock
     assert float(info["contact_overflow"]) == 0.0
+    env.set_task_weights([1.0, 0.0, 0.0])
+    timeouts = [env.step(torch.zeros(3, NUM_ACTIONS))[3]["time_outs"].tolist() for _ in range(8)]
+    assert [t for t, out in enumerate(timeouts, 5) if any(out)] == [8, 12]
+    assert timeouts[3] == [True, False, True] and timeouts[7] == [False, True, False]
+    assert env.task_id.tolist() == [0, 0, 0]               # world 1's timeout drew a task too
+
+
+def test_the_host_clock_learns_of_a_restarted_world_from_a_late_copy():
+    """The host's episode clock, re-reading the device's a few steps late (as on CUDA), still predicts
+    the timeout of a world the device restarted between two of its reads."""
+    from sim.env import _HostClock
+
+    clock = _HostClock(2, episode_length=6, device=torch.device("cpu"), lag=3)
+    progress = torch.tensor([2, 2])
+    clock.set(progress.numpy())
+    predicted, actual = [], []
+    for t in range(1, 13):
+        progress += 1
+        predicted.append(clock.tick().tolist())
+        actual.append((progress >= 6).tolist())
+        progress[progress >= 6] = 0
+        if t == 2:
+            progress[1] = 0                       # the device restarts world 1 (a non-finite reset)
+        clock.observe(progress)
+    assert all(a <= p for pa, aa in zip(predicted, actual) for p, a in zip(pa, aa))   # no timeout missed
+    assert predicted[4:] == actual[4:] and clock.clock.tolist() == progress.tolist()   # in step after the lag
+
+
+def test_a_timed_out_world_bootstraps_from_the_observation_before_its_reset():
+    """At a timeout the rollout stores r + gamma V(s') with s' the state the episode ended in (the env's
+    final_obs: what a longer episode observes at that step), not V of the reset state or of s_t."""
+    from stages.algo.actor_critic import ActorCritic, ActorCriticConfig
+    from stages.algo.rollout import EpisodeStats, collect
+    from stages.algo.vecenv import obs_dims
+
+    objs = _objects()
+    tasks = TaskTable.upright(objs)
+    short, longer = (_env(objs, tasks, worlds=2, episode_length=n) for n in (3, 8))
+    obs = short.reset(task_ids=torch.tensor([0, 2]))
+    groups = ["robot", "object"]
+    torch.manual_seed(0)
+    ac = ActorCritic(ActorCriticConfig(obs_dims={g: obs_dims(obs)[g] for g in groups}, actor_obs=groups,
+                                       actor_hidden=(32,), critic_hidden=(32,)))
+    gamma = 0.9
+    buf, _, _ = collect(short, ac, obs, 3, gamma, EpisodeStats(2, "cpu"), act=lambda o, mean, label: mean)
+    assert buf.dones[2].all() and not buf.dones[:2].any()
+    longer.reset(task_ids=torch.tensor([0, 2]))
+    for t in range(3):
+        end, reward, _, _ = longer.step(buf.actions[t].clamp(-1.0, 1.0))
+    with torch.no_grad():
+        expect = reward + gamma * ac.evaluate(end)
+        before = reward + gamma * buf.values[2]
+    torch.testing.assert_close(buf.rewards[2], expect)
+    assert (buf.rewards[2] - before).abs().min() > 1e-4     # V(s_t) would be another number
 
 
 def test_load_object_set_reads_the_dataset_artifact_layout(tmp_path):

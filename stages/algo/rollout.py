@@ -132,6 +132,6 @@ def collect(env: VecEnv, ac: ActorCritic, obs: Obs, num_steps: int, gamma: float
         timeouts = info.get("time_outs")
         if timeouts is not None:
             v_next = ac.evaluate(info["final_obs"]) if "final_obs" in info else value
-            reward = reward + gamma * v_next * timeouts.float()
+            reward = reward + gamma * torch.where(timeouts, v_next, torch.zeros_like(v_next))
         buf.rewards[t], buf.dones[t] = reward, done
     return buf, obs, ac.evaluate(obs)
