@@ -139,6 +139,34 @@ class Artifact:
                 raise KeyError(f"artifact {self.key[:12]}: {name} has no arrays {missing}; it has {z.files}")
             return {k: z[k] for k in wanted}
 
+    def npz_rows(self, name: str, key: str) -> Any:
+        """A read-only memory map of one array of an uncompressed `.npz` payload (np.savez), so a reader
+        can take rows in chunks (a paper-sized cloud array is gigabytes) instead of loading it whole."""
+        import struct
+        import zipfile
+
+        import numpy as np
+
+        path = self.file(name)
+        with zipfile.ZipFile(path) as z:
+            try:
+                info = z.getinfo(f"{key}.npy")
+            except KeyError:
+                raise KeyError(f"artifact {self.key[:12]}: {name} has no array {key!r}; it has "
+                               f"{[n.removesuffix('.npy') for n in z.namelist()]}") from None
+        if info.compress_type != zipfile.ZIP_STORED:
+            raise ValueError(f"artifact {self.key[:12]}: {name} is compressed; reading {key!r} in chunks needs "
+                             "an uncompressed npz (np.savez): recompute it with --force")
+        with open(path, "rb") as f:
+            f.seek(info.header_offset + 26)
+            name_len, extra_len = struct.unpack("<HH", f.read(4))   # the zip local header's variable part
+            f.seek(info.header_offset + 30 + name_len + extra_len)
+            version = np.lib.format.read_magic(f)
+            read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            shape, fortran, dtype = read_header(f)
+            offset = f.tell()
+        return np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape, order="F" if fortran else "C")
+
     def torch(self, name: str, map_location: str = "cpu") -> Any:
         import torch
 

@@ -1,8 +1,11 @@
 """The point-cloud autoencoder reconstructs held-out shapes far better than a constant cloud,
-and its latent z separates shape families."""
+its latent z separates shape families, and the stage encodes a task's object segment from samples
+streamed in chunks."""
 
+import json
 import math
 
+import numpy as np
 import torch
 from algo_reach_env import one_thread  # noqa: F401 (autouse fixture)
 from sklearn.linear_model import LogisticRegression
@@ -70,3 +73,51 @@ def test_autoencoder_beats_constant_and_separates_families():
     assert probe.score(z_test.numpy(), test_family.numpy()) > 0.9
     shuffled = test[:, torch.randperm(N)]  # z does not depend on point order
     assert torch.allclose(encode_clouds(model, shuffled), z_test, atol=1e-5)
+
+
+def _samples_artifact(path, clouds: np.ndarray, labels: np.ndarray):
+    """A task-samples artifact holding only the clouds and labels."""
+    from artifacts.store import Artifact
+
+    path.mkdir()
+    np.savez(path / "tasks.npz", cloud=clouds.astype(np.float16), label=labels.astype(np.int8))
+    return Artifact("0" * 64, path, {"stage": "task_samples", "files": {}})
+
+
+def test_geometry_features_encode_the_object_segment_and_training_streams_every_sample(tmp_path):
+    """The autoencoder trains on every task sample, read from the artifact in chunks smaller than the
+    set; a task's feature depends on its object's points only (other hand points: the same feature;
+    another object: another feature), and a cloud without object points is counted."""
+    from types import SimpleNamespace
+
+    from stages.unidexgrasp.autoencoder import AutoencoderParams, ObjectCloudBatches, run
+    from stages.unidexgrasp.task_features import FeatureParams, encode
+
+    rng = np.random.default_rng(0)
+    shapes, _ = shape_clouds(9, 4)
+    clouds = rng.uniform(-0.2, 0.2, (10, 1024, 3))             # hand points
+    labels = np.zeros((10, 1024), np.int64)
+    for i in range(9):
+        n_obj = 200 + 40 * i
+        clouds[i, :n_obj] = 0.05 * np.tile(shapes[i].numpy(), (8, 1))[:n_obj] + [0.0, 0.0, 0.05]
+        labels[i, :n_obj] = 1
+    clouds[8, :200], labels[8] = clouds[0, :200], labels[0]     # task 8: task 0's object, other hand points
+    labels[9] = 0                                               # task 9: the object is out of view
+    samples = _samples_artifact(tmp_path / "samples", clouds, labels)
+
+    params = AutoencoderParams(model=AutoencoderConfig(encoder_hidden=(32,), latent_dim=8, decoder_hidden=(32,)),
+                               train=AETrainConfig(epochs=2, batch_size=4), chunk=3)
+    seen = [len(b) for b in ObjectCloudBatches(samples, np.arange(9), 1024, 3, 0).batches(4, 0)]
+    assert sum(seen) == 9 and max(seen) <= 3                   # all of them, a chunk at a time
+    out = tmp_path / "ae"
+    out.mkdir()
+    ctx = SimpleNamespace(out_dir=out, device="cpu", progress=lambda it, desc=None: it,
+                          metrics=SimpleNamespace(log=lambda row, partition=None: None))
+    summary = run(ctx, {"samples": samples}, params)
+    assert summary["train_clouds"] == 9 and summary["clouds"] == 10 and summary["clouds_without_object_points"] == 1
+    encoder = SimpleNamespace(json=lambda name: json.loads((out / name).read_text()),
+                              torch=lambda name: torch.load(out / name, weights_only=True))
+    z = encode(samples, encoder, FeatureParams(batch_size=4), "cpu")
+    assert z.shape == (10, 8) and np.isfinite(z).all()
+    np.testing.assert_allclose(z[8], z[0], atol=1e-6)           # the hand's points do not enter
+    assert np.abs(z[1] - z[0]).max() > 1e-4                     # another object does

@@ -1,15 +1,16 @@
 """Point-cloud autoencoder for geometry features: PointNet encoder, MLP decoder, Chamfer loss.
 
 Encoder: a per-point MLP 3 -> 1024 -> 512 -> 64 (the paper's widths), max-pooled to the latent z;
-decoder: an MLP z -> 256 -> 256 -> num_points x 3. Clouds are (B, N, 3), centred and scaled to
-the unit sphere (`normalize_clouds`).
+decoder: an MLP z -> 256 -> 256 -> num_points x 3. Clouds are (B, N, 3); `normalize_clouds` centres
+and scales them into the unit sphere (the reference's preprocessing; the pipeline's stage keeps the
+table frame instead, see stages/autoencoder.py).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Iterator, Protocol
 
 import torch
 from torch import Tensor, nn
@@ -97,28 +98,57 @@ def normalize_clouds(clouds: Tensor) -> Tensor:
     return c / c.norm(dim=-1).amax(1).clamp_min(1e-9)[:, None, None]
 
 
-def train_autoencoder(model: PointCloudAE, clouds: Tensor, cfg: AETrainConfig = AETrainConfig(),
+class CloudBatches(Protocol):
+    """A training set of clouds served in shuffled batches, so it need not fit in memory."""
+
+    def __len__(self) -> int:
+        """Clouds per epoch."""
+        ...
+
+    def batches(self, batch_size: int, epoch: int) -> Iterator[Tensor]:
+        """One epoch's batches (B, N, 3) in a shuffled order that depends on the epoch only."""
+        ...
+
+
+class TensorClouds:
+    """CloudBatches over clouds (S, N, 3) held in memory."""
+
+    def __init__(self, clouds: Tensor, seed: int = 0):
+        if clouds.dim() != 3 or clouds.shape[-1] != 3:
+            raise ValueError(f"clouds must have shape (S, N, 3); got {tuple(clouds.shape)}")
+        self.clouds, self.seed = clouds, seed
+
+    def __len__(self) -> int:
+        return len(self.clouds)
+
+    def batches(self, batch_size: int, epoch: int) -> Iterator[Tensor]:
+        perm = torch.randperm(len(self.clouds), generator=torch.Generator().manual_seed(self.seed * 100003 + epoch))
+        for s in range(0, len(perm), batch_size):
+            yield self.clouds[perm[s:s + batch_size]]
+
+
+def train_autoencoder(model: PointCloudAE, clouds: Tensor | CloudBatches, cfg: AETrainConfig = AETrainConfig(),
                       device: str | torch.device = "cpu",
                       progress: Callable[[Iterable], Iterable] = lambda it: it,
                       callback: Callable[[dict], None] | None = None) -> list[float]:
-    """Fit the autoencoder to clouds (S, N, 3) (normalised); returns the mean Chamfer loss per epoch.
+    """Fit the autoencoder to clouds (S, N, 3) or to a CloudBatches stream; returns the mean Chamfer
+    loss per epoch.
 
     `progress` wraps the epoch range (e.g. ctx.progress); callback({"epoch", "loss/chamfer", "lr"}).
     """
-    if clouds.dim() != 3 or clouds.shape[-1] != 3:
-        raise ValueError(f"train_autoencoder needs clouds of shape (S, N, 3); got {tuple(clouds.shape)}")
+    data = TensorClouds(clouds, cfg.seed) if isinstance(clouds, Tensor) else clouds
+    if len(data) == 0:
+        raise ValueError("train_autoencoder: no training clouds")
     model.to(device).train()
-    data = clouds.to(device, torch.float32)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = math.ceil(len(data) / cfg.batch_size)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.epochs * steps_per_epoch, eta_min=cfg.lr_min)
     gen = torch.Generator(device=device).manual_seed(cfg.seed)
     history = []
     for epoch in progress(range(cfg.epochs)):
-        perm = torch.randperm(len(data), generator=gen, device=device)
         total = torch.zeros((), device=device)
-        for s in range(0, len(data), cfg.batch_size):
-            target = data[perm[s:s + cfg.batch_size]]
+        for batch in data.batches(cfg.batch_size, epoch):
+            target = batch.to(device, torch.float32)
             noisy = target + cfg.jitter * torch.randn(target.shape, generator=gen, device=device)
             loss = chamfer_distance(model(noisy), target).mean()
             opt.zero_grad(set_to_none=True)

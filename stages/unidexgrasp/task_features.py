@@ -1,8 +1,9 @@
 """Task features: one vector per task sample, from its first-frame observation.
 
-`source="autoencoder"`: the autoencoder's latent z of the cloud P_0 (the state pipeline's
-geometry feature). `source="policy"`: a vision policy's attention-pooled backbone feature of
-(robot state, P_0) (the vision GiGSL's clustering feature).
+`source="autoencoder"`: the autoencoder's latent z of the object segment of the cloud P_0 (the
+state pipeline's geometry feature; resampled with a fixed seed, so a task's z is reproducible).
+`source="policy"`: a vision policy's attention-pooled backbone feature of (robot state, P_0) (the
+vision GiGSL's clustering feature).
 """
 
 from __future__ import annotations
@@ -13,9 +14,11 @@ import numpy as np
 import torch
 
 from stages.algo.actor_critic import load_policy
-from stages.unidexgrasp.autoencoder import CLOUD_SCALE, load_autoencoder
-from stages.unidexgrasp.tasks import sample_arrays
+from stages.unidexgrasp.autoencoder import READS_ROWS_WITH, load_autoencoder, object_clouds
 from workflow.stage import Stage
+
+FEATURE_SEED = 0
+"""Seed of the object clouds' resampling when encoding (a task's feature is fixed)."""
 
 
 @dataclass
@@ -34,24 +37,24 @@ class FeatureParams:
 
 @torch.no_grad()
 def encode(samples, encoder, params: FeatureParams, device: str) -> np.ndarray:
-    """(N, D) float32 features of every task sample."""
-    s = sample_arrays(samples, "cloud", *(("label", "robot0") if params.source == "policy" else ()))
-    cloud = torch.as_tensor(s["cloud"].astype(np.float32))
+    """(N, D) float32 features of every task sample, read from the artifact in chunks of batch_size."""
+    n = int(samples.npz_rows("tasks.npz", "label").shape[0])
+    rows = np.arange(n)
     out = []
     if params.source == "autoencoder":
         model = load_autoencoder(encoder, device)
-        for i in range(0, len(cloud), params.batch_size):
-            out.append(model.encode(cloud[i:i + params.batch_size].to(device) * CLOUD_SCALE).cpu())
+        for clouds in object_clouds(samples, rows, model.cfg.num_points, params.batch_size, FEATURE_SEED):
+            out.append(model.encode(clouds.to(device)).cpu())
     else:
         ac = load_policy(encoder, device).eval()
         if ac.backbone is None:
             raise ValueError(f"features.source='policy' needs a vision policy; {encoder.key[:12]} has no backbone")
-        label = torch.as_tensor(s["label"].astype(np.int64))
-        robot = torch.as_tensor(s["robot0"])
-        for i in range(0, len(cloud), params.batch_size):
+        cloud, label, robot = (samples.npz_rows("tasks.npz", k) for k in ("cloud", "label", "robot0"))
+        for i in range(0, n, params.batch_size):
             sl = slice(i, i + params.batch_size)
-            state = ac.actor_spec({"robot": robot[sl].to(device)})
-            out.append(ac.backbone.pooled(state, cloud[sl].to(device), label[sl].to(device)).cpu())
+            t = lambda a, dt: torch.as_tensor(np.asarray(a[sl]).astype(dt)).to(device)
+            state = ac.actor_spec({"robot": t(robot, np.float32)})
+            out.append(ac.backbone.pooled(state, t(cloud, np.float32), t(label, np.int64)).cpu())
     return torch.cat(out).numpy().astype(np.float32)
 
 
@@ -65,4 +68,5 @@ def run(ctx, inputs, params: FeatureParams) -> dict:
             "feature_std": float(feats.std(0).mean())}
 
 
-task_features_stage = Stage(name="task_features", params=FeatureParams, run=run, code_version="1", gpu=True)
+task_features_stage = Stage(name="task_features", params=FeatureParams, run=run, code_version="1", gpu=True,
+                            extra_sources=READS_ROWS_WITH)
