@@ -59,3 +59,12 @@ def team_env_steps(summaries: list[dict]) -> int:
         return 0
     history = summaries[0].get("total_env_steps", 0) - summaries[0].get("env_steps", 0)
     return int(history + sum(s.get("env_steps", 0) for s in summaries))
+
+
+def planned_env_steps(params) -> int | None:
+    """Env steps a training stage's params ask for: iterations x worlds x rollout steps (its PPO or
+    DAgger config); None for the params of a stage that does not train."""
+    rollout = getattr(params, "ppo", None) or getattr(params, "dagger", None)
+    if rollout is None:
+        return None
+    return params.iterations * params.env.num_worlds * rollout.num_steps

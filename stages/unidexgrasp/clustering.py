@@ -2,8 +2,10 @@
 
 `method` picks the paper's geometric K-Means or an ablation: random assignment, or one cluster
 per object category (capped at n_clusters by merging the smallest categories round-robin).
-The artifact's `clusters.npz` holds `centres (K, D)` (the online-assignment centres: for the
-ablations, the mean feature of each cluster) and `assignment (N,)` of every task sample.
+The artifact's `clusters.npz` holds `centres (K, D)` (for the ablations, the mean feature of each
+cluster) and `assignment (N,)` of every task sample; `routing.json` holds the rule that assigns a
+task outside the clustered samples (`route_tasks`): the method, its seed and, for categories,
+each category's cluster.
 """
 
 from __future__ import annotations
@@ -49,6 +51,11 @@ def _category_labels(categories: np.ndarray, k: int) -> np.ndarray:
     return np.array([cluster_of[c] for c in categories], np.int64)
 
 
+def _random_labels(n: int, k: int, seed: int) -> np.ndarray:
+    """n tasks spread evenly over k clusters in a seeded random order."""
+    return np.random.default_rng(seed).permutation(np.arange(n) % k)
+
+
 def cluster_tasks(x: torch.Tensor, categories: np.ndarray, p: ClusteringParams) -> tuple[np.ndarray, np.ndarray]:
     """(centres (K, D), assignment (N,)) of the features x (N, D)."""
     k = min(p.n_clusters, x.shape[0])
@@ -56,7 +63,7 @@ def cluster_tasks(x: torch.Tensor, categories: np.ndarray, p: ClusteringParams) 
         res = kmeans(x, KMeansConfig(k=k, n_init=p.n_init, seed=p.seed))
         return res.centers.cpu().numpy(), res.labels.cpu().numpy()
     if p.method == "random":
-        labels = np.random.default_rng(p.seed).permutation(np.arange(x.shape[0]) % k)
+        labels = _random_labels(x.shape[0], k, p.seed)
     else:
         labels = _category_labels(categories, k)
     xs = x.cpu().numpy()
@@ -77,8 +84,31 @@ def run(ctx, inputs, params: ClusteringParams) -> dict:
         names, counts = np.unique(categories[labels == c], return_counts=True)
         per_cat[str(c)] = {str(n): int(m) for n, m in zip(names, counts)}
     (ctx.out_dir / "cluster_categories.json").write_text(json.dumps(per_cat, indent=1, sort_keys=True))
+    rule = {"method": params.method, "seed": params.seed}
+    if params.method == "category":
+        rule["category_cluster"] = {str(c): int(labels[categories == c][0]) for c in np.unique(categories)}
+    (ctx.out_dir / "routing.json").write_text(json.dumps(rule, indent=1, sort_keys=True))
     return {"clusters": int(len(centres)), "method": params.method, "sizes": sizes,
             "online_agreement": float((online == labels).mean())}
+
+
+def route_tasks(clusters, samples, features: np.ndarray) -> np.ndarray:
+    """The cluster (specialist) of every task of `samples` (T,), by the rule the clusters were made with:
+    the clustered samples by their assignment; other tasks (evaluation) by the nearest centre of their
+    `features` (T, D) (geo), a seeded random spread (random), or their category's cluster (category; a
+    category the clustering never saw goes to the nearest centre, the mean feature of a cluster)."""
+    c = clusters.npz("clusters.npz")
+    if samples.key == clusters.manifest["inputs"]["samples"]:
+        return c["assignment"]
+    rule = clusters.json("routing.json")
+    if rule["method"] == "random":
+        return _random_labels(len(features), len(c["centres"]), rule["seed"])
+    nearest = assign(torch.as_tensor(features), torch.as_tensor(c["centres"]))[0].numpy()
+    if rule["method"] == "geo":
+        return nearest
+    known = rule["category_cluster"]
+    categories = sample_arrays(samples, "category")["category"]
+    return np.array([known.get(str(cat), n) for cat, n in zip(categories, nearest)], np.int64)
 
 
 clustering_stage = Stage(name="clustering", params=ClusteringParams, run=run, code_version="1", gpu=True)

@@ -1,15 +1,20 @@
-"""Evaluation: success rate of a policy (or a set of specialists) on fixed task lists of each split.
+"""Evaluation: success rate of a policy (or a set of specialists) on fixed task lists of each split,
+and the specialists' gain over the generalist they started from (GiGSL's stop rule).
 
 One episode per task, from a synchronised reset with the task's rest pose and yaw, deterministic
 actions; success = the object centre came within 5 cm of the goal at any step (paper protocol).
-Specialists are evaluated as a team: each task goes to the specialist of its nearest cluster
-centre (online assignment). A few episodes are recorded for the dashboard's replay. The summary
-holds the success rate per split, and per category and per object of each split.
+Specialists are evaluated as a team: each task goes to its cluster's specialist by the rule the
+clusters were made with (`stages.unidexgrasp.clustering.route_tasks`). A few episodes are recorded
+for the dashboard's replay. The summary holds the success rate per split, and per category and per
+object of each split.
 
-Inputs: `policies` (one, or the specialists by partition), optional `clusters` (routing centres),
+Inputs: `policies` (one, or the specialists by partition), optional `clusters` (the specialists'),
 `dataset`, `rest_poses`, and per split S in train/test_seen/test_unseen: `tasks_S` (task
 samples), `features_S` (their geometry features for the policy) and optional `route_S` (the
 features the clusters were made from, when they differ: vision clusters).
+
+A split's objects without a rest pose have no task; the summary counts the evaluated objects and
+names those left out (`objects`, `objects_without_pose` per split), and the report prints them.
 """
 
 from __future__ import annotations
@@ -23,13 +28,14 @@ from artifacts.episodes import OBJECT_BODY, Episode, write_episode
 from sim.constants import GOAL_HEIGHT, TABLE_TOP_Z
 from sim.objects import TaskTable
 from stages.algo.actor_critic import load_policy
-from stages.algo.kmeans import assign
 from stages.algo.training import team_env_steps
+from stages.unidexgrasp.clustering import route_tasks
 from stages.unidexgrasp.envs import EnvParams, make_env
 from stages.unidexgrasp.tasks import features_of, sample_arrays, task_table
 from workflow.stage import Stage
 
 SPLITS = ("train", "test_seen", "test_unseen")
+ROLES = ("generalist", "specialists", "curriculum")
 GOAL_WORLD = np.array([0.0, 0.0, TABLE_TOP_Z + GOAL_HEIGHT], np.float32)
 """The goal point in the world frame (body poses are recorded in the world frame)."""
 
@@ -42,6 +48,10 @@ class EvalParams:
     """Row name in the report (the pipeline sets it: "SG1", "state GiGSL 1 generalist", ...)."""
     order: int = field(default=0, metadata={"range": "[0, inf)"})
     """Position in the pipeline; the report sorts its rows by it."""
+    role: str = "generalist"
+    """"generalist" (a policy for every task: SG1, VG1, each GiGSL distillation), "specialists" (a
+    team) or "curriculum" (a curriculum level before the last); the report's final rows are the
+    best generalists by train success."""
     env: EnvParams = field(default_factory=lambda: EnvParams(num_worlds=64))
     """Worlds per batch of tasks."""
     record: bool = True
@@ -53,23 +63,21 @@ class EvalParams:
     seed: int = field(default=0, metadata={"range": "[0, inf)"})
     """Environment seed (tasks are fixed; this only seeds internal sampling)."""
 
+    def __post_init__(self):
+        if self.role not in ROLES:
+            raise ValueError(f"evaluation.role={self.role!r}; choose one of {ROLES}")
+
 
 class Team:
-    """Routes every world to one policy: a single generalist, or specialists by nearest centre."""
+    """One generalist, or specialists that each act in the worlds routed to them."""
 
-    def __init__(self, policies: list, centres: np.ndarray | None, device: str):
+    def __init__(self, policies: list):
         self.policies = policies
-        self.centres = None if centres is None else torch.as_tensor(centres, device=device)
         self.vision = any(p.backbone is not None for p in policies)
-
-    def route(self, features: np.ndarray, device) -> torch.Tensor:
-        """(T,) policy index per task."""
-        if self.centres is None:
-            return torch.zeros(len(features), dtype=torch.long, device=device)
-        return assign(torch.as_tensor(features, device=device), self.centres)[0]
 
     @torch.no_grad()
     def act(self, obs: dict, route: torch.Tensor) -> torch.Tensor:
+        """Actions (W, A) of every world from the policy `route` (W,) names."""
         if len(self.policies) == 1:
             return self.policies[0].act_inference(obs)
         out = None
@@ -89,13 +97,16 @@ def concat_tasks(tables: list[TaskTable]) -> TaskTable:
     return TaskTable(cat("object_index"), cat("rest_quat"), cat("rest_z"), cat("yaw"), cat("geometry"))
 
 
-def evaluate_tasks(team: Team, dataset, tasks: TaskTable, route: np.ndarray, params: EvalParams, device: str,
-                   progress, record: set[int], desc: str) -> tuple[np.ndarray, dict[int, Episode], int]:
-    """Per-task success (T,) bool, the episodes of the tasks in `record` by task index, env steps used."""
-    n = len(tasks)
-    W = min(params.env.num_worlds, n)
-    env = make_env(dataset, tasks, params.env, device, point_cloud=team.vision, seed=params.seed, num_worlds=W)
-    L = params.env.episode_length
+def eval_env(dataset, tasks: TaskTable, env: EnvParams, vision: bool, device: str, seed: int):
+    """The environment that evaluates `tasks` in batches of at most env.num_worlds."""
+    return make_env(dataset, tasks, env, device, point_cloud=vision, seed=seed, num_worlds=min(env.num_worlds, len(tasks)))
+
+
+def evaluate_tasks(team: Team, env, n: int, route: np.ndarray, progress, record: set[int], desc: str,
+                   record_cloud: bool = True) -> tuple[np.ndarray, dict[int, Episode], int]:
+    """Per-task success (n,) bool of the env's n tasks (one episode each, policy `route[task]`), the
+    episodes of the tasks in `record` by task index, env steps used."""
+    W, L = env.num_worlds, env.cfg.episode_length
     route_t = torch.as_tensor(route, device=env.device)
     success = np.zeros(n, bool)
     episodes: dict[int, Episode] = {}
@@ -113,7 +124,7 @@ def evaluate_tasks(team: Team, dataset, tasks: TaskTable, route: np.ndarray, par
             for w, f in frames.items():
                 f["q"].append(env.body_poses(w))
                 f["s"].append(bool(succ[w]))
-                if team.vision and params.record_cloud:
+                if team.vision and record_cloud:
                     f["c"].append(obs["point_cloud"][w].cpu().numpy().astype(np.float16))
                     f["l"].append(obs["point_label"][w].cpu().numpy().astype(np.int8))
         steps += W * L
@@ -137,26 +148,33 @@ def per_category(categories: np.ndarray, success: np.ndarray) -> dict[str, list]
 
 def run(ctx, inputs, params: EvalParams) -> dict:
     policies = [load_policy(a, ctx.device).eval() for a in inputs["policies"]]
-    clusters = inputs.get("clusters")
-    centres = clusters.npz("clusters.npz")["centres"] if clusters is not None and len(policies) > 1 else None
-    if centres is not None and len(centres) != len(policies):
-        raise ValueError(f"evaluation: {len(policies)} specialists but {len(centres)} cluster centres")
-    team = Team(policies, centres, ctx.device)
-    result: dict = {"name": params.name, "order": params.order, "kind": "vision" if team.vision else "state",
-                    "policies": len(policies), "success": {}, "per_category": {}, "tasks": {}}
+    team = Team(policies)
+    result: dict = {"name": params.name, "order": params.order, "role": params.role,
+                    "kind": "vision" if team.vision else "state", "policies": len(policies), "success": {},
+                    "per_category": {}, "tasks": {}, "objects": {}, "objects_without_pose": {}}
     splits = [sp for sp in SPLITS if f"tasks_{sp}" in inputs]
     tables = [task_table(inputs[f"tasks_{sp}"], inputs["rest_poses"], features_of(inputs[f"features_{sp}"]))
               for sp in splits]
-    route = np.concatenate([team.route(features_of(inputs.get(f"route_{sp}", inputs[f"features_{sp}"])),
-                                       ctx.device).cpu().numpy() for sp in splits])
+    if len(policies) > 1:
+        clusters = inputs["clusters"]
+        n_clusters = int(clusters.summary["clusters"])
+        if n_clusters != len(policies):
+            raise ValueError(f"evaluation: {len(policies)} specialists but {n_clusters} clusters")
+        route = np.concatenate([route_tasks(clusters, inputs[f"tasks_{sp}"],
+                                            features_of(inputs.get(f"route_{sp}", inputs[f"features_{sp}"])))
+                                for sp in splits])
+    else:
+        route = np.zeros(sum(len(t) for t in tables), np.int64)
     sizes = [len(t) for t in tables]
     starts = np.cumsum([0] + sizes[:-1])
     record_at = set(starts.tolist()) if params.record else set()
     if params.record_objects:
         record_at |= {int(s + np.flatnonzero(t.object_index == o)[0]) for s, t in zip(starts, tables)
                       for o in np.unique(t.object_index)}
-    success, episodes, steps = evaluate_tasks(team, inputs["dataset"], concat_tasks(tables), route, params,
-                                              ctx.device, ctx.progress, record_at, f"eval {params.name}")
+    tasks = concat_tasks(tables)
+    env = eval_env(inputs["dataset"], tasks, params.env, team.vision, ctx.device, params.seed)
+    success, episodes, steps = evaluate_tasks(team, env, len(tasks), route, ctx.progress, record_at,
+                                              f"eval {params.name}", params.record_cloud)
     bounds = np.cumsum([0] + sizes)
     names = np.array([o["name"] for o in inputs["dataset"].json("objects.json")])
     result["per_object"], result["episodes"] = {}, {}
@@ -164,6 +182,8 @@ def run(ctx, inputs, params: EvalParams) -> dict:
         ok = success[bounds[i]:bounds[i + 1]]
         result["success"][sp] = float(ok.mean())
         result["tasks"][sp] = int(len(ok))
+        result["objects"][sp] = int(inputs[f"tasks_{sp}"].summary["objects"])
+        result["objects_without_pose"][sp] = list(inputs[f"tasks_{sp}"].summary["objects_without_pose"])
         result["per_category"][sp] = per_category(sample_arrays(inputs[f"tasks_{sp}"], "category")["category"], ok)
         result["per_object"][sp] = per_category(names[tables[i].object_index], ok)
         ctx.log.info("%s %s success %.3f over %d tasks", params.name, sp, ok.mean(), len(ok))
@@ -179,4 +199,53 @@ def run(ctx, inputs, params: EvalParams) -> dict:
     return result
 
 
+@dataclass
+class GainParams:
+    """The specialists' gain (GiGSL's stop rule): their team against the generalist they started from,
+    paired on the same cluster tasks (train task samples, each routed to its own cluster's specialist)."""
+
+    max_tasks: int = 8192
+    """Cluster tasks evaluated (a seeded random subset when there are more): the paired standard
+    error is about sqrt(share of tasks the two disagree on / tasks), 0.35 % at 10 % and 8192 tasks."""
+    env: EnvParams = field(default_factory=lambda: EnvParams(num_worlds=64))
+    """Worlds per batch of tasks (the pipeline passes the evaluation's)."""
+    seed: int = 0
+    """Subset and environment seed."""
+
+
+def paired_gain(specialists: np.ndarray, generalist: np.ndarray) -> tuple[float, float]:
+    """Mean success difference of two policies on the same tasks (T,) bool, and its standard error."""
+    d = specialists.astype(np.float64) - generalist.astype(np.float64)
+    se = float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else float("nan")
+    return float(d.mean()), se
+
+
+def run_gain(ctx, inputs, params: GainParams) -> dict:
+    generalist = load_policy(inputs["generalist"], ctx.device).eval()
+    specialists = Team([load_policy(a, ctx.device).eval() for a in inputs["specialists"]])
+    owner = inputs["clusters"].npz("clusters.npz")["assignment"]
+    if owner.max() >= len(specialists.policies):
+        raise ValueError(f"gain: tasks are assigned to {owner.max() + 1} clusters but {len(specialists.policies)} "
+                         "specialists were given")
+    rows = np.arange(len(owner))
+    if len(rows) > params.max_tasks:
+        rows = np.sort(np.random.default_rng(params.seed).choice(rows, params.max_tasks, replace=False))
+    tasks = task_table(inputs["samples"], inputs["rest_poses"], features_of(inputs["features"]), rows)
+    env = eval_env(inputs["dataset"], tasks, params.env, specialists.vision, ctx.device, params.seed)
+    n = len(rows)
+    gen_ok, _, steps = evaluate_tasks(Team([generalist]), env, n, np.zeros(n, np.int64), ctx.progress, set(),
+                                      "gain: generalist")
+    spec_ok, _, more = evaluate_tasks(specialists, env, n, owner[rows], ctx.progress, set(), "gain: specialists")
+    gain, se = paired_gain(spec_ok, gen_ok)
+    per_cluster = {str(k): [int((owner[rows] == k).sum()), float(spec_ok[owner[rows] == k].mean()),
+                            float(gen_ok[owner[rows] == k].mean())]
+                   for k in np.unique(owner[rows])}
+    ctx.metrics.log({"iteration": 0, "env_steps": steps + more, "success/specialists": float(spec_ok.mean()),
+                     "success/generalist": float(gen_ok.mean())})
+    return {"specialists": float(spec_ok.mean()), "generalist": float(gen_ok.mean()), "gain": gain, "se": se,
+            "tasks": int(n), "disagree": float((spec_ok != gen_ok).mean()), "eval_env_steps": steps + more,
+            "per_cluster": per_cluster}
+
+
 evaluation_stage = Stage(name="evaluation", params=EvalParams, run=run, code_version="1", gpu=True)
+gain_stage = Stage(name="specialist_gain", params=GainParams, run=run_gain, code_version="1", gpu=True)

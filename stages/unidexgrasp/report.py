@@ -1,8 +1,10 @@
 """The report stage: the paper-shaped result tables (Markdown + CSV) and a success-vs-stage curve.
 
 It fans in over evaluation artifacts, in pipeline order; each evaluation summary names its
-policy (`name`, e.g. "SG1", "state GiGSL 1 generalist"), its `kind` (state / vision), the env steps
-spent to get there, and success per split.
+policy (`name`, e.g. "SG1", "state GiGSL 1 generalist"), its `kind` (state / vision), its `role`
+(generalist / specialists / curriculum), the env steps spent to get there, and success per split.
+The final state and vision rows are the best generalists of each kind by train success, as the
+paper reports them (not the last ones: a GiGSL distillation can lose success).
 """
 
 from __future__ import annotations
@@ -35,10 +37,11 @@ def _pct(x: float | None) -> str:
 
 
 def main_table(rows: list[dict], include_paper: bool) -> list[list[str]]:
-    """Rows of the main table: policy, kind, env steps, success per split (%)."""
+    """Rows of the main table: policy (the final ones marked), kind, env steps, success per split (%)."""
+    final = {id(r) for r in final_rows(rows).values()}
     table = [["policy", "kind", "env steps"] + [SPLIT_TITLES[s] for s in SPLITS]]
     for r in rows:
-        table.append([r["name"], r["kind"], f"{int(r.get('env_steps', 0)):,}"]
+        table.append([r["name"] + (" (final)" if id(r) in final else ""), r["kind"], f"{int(r['env_steps']):,}"]
                      + [_pct(r["success"].get(s)) for s in SPLITS])
     if include_paper:
         for kind, vals in PAPER.items():
@@ -46,23 +49,41 @@ def main_table(rows: list[dict], include_paper: bool) -> list[list[str]]:
     return table
 
 
-def final_rows(summary: dict) -> dict[str, dict]:
-    """The last state and the last vision row of a report summary (the pipeline's final policies)."""
-    out = {}
-    for r in summary.get("rows", []):
-        out[r["kind"]] = r
+def final_rows(rows: list[dict]) -> dict[str, dict]:
+    """{kind: row} of the best generalist of each kind by train success (the earliest of equals)."""
+    out: dict[str, dict] = {}
+    for r in rows:
+        best = out.get(r["kind"])
+        if r["role"] == "generalist" and (best is None or r["success"]["train"] > best["success"]["train"]):
+            out[r["kind"]] = r
     return out
 
 
-def compare_row(nodes: list) -> dict[str, str] | None:
-    """`workflow compare`'s row of a config from its status-resolved nodes (workflow.graph.Node): the
-    final state and vision generalists' success per split (%); None while the report is not computed."""
+KINDS = ("state", "vision")
+BUDGET_COLUMNS = ("SG1 env steps (planned)", "training env steps (planned)")
+
+
+def compare_row(nodes: list) -> dict[str, str]:
+    """`workflow compare`'s row of a config from its status-resolved nodes (workflow.graph.Node): the final
+    state and vision generalists' success per split (%) and env steps (from the report; "not run"
+    before it), and the env steps its training nodes plan: SG1's (the curriculum levels) and all
+    declared ones ("+" while expansion is pending, i.e. the report is not declared yet: more may follow)."""
+    from stages.algo.training import planned_env_steps
+    from stages.unidexgrasp.grasp_ppo import level_stage
+
     report = next((n for n in nodes if n.stage.name == report_stage.name), None)
-    if report is None or report.summary is None:
-        return None
-    final = final_rows(report.summary)
-    return {f"{kind} {SPLIT_TITLES[s]}": _pct(final[kind]["success"].get(s)) if kind in final else "—"
-            for kind in ("state", "vision") for s in SPLITS}
+    final = report.summary["final"] if report is not None and report.summary is not None else None
+    row = {}
+    for kind in KINDS:
+        r = final.get(kind) if final is not None else None
+        missing = "not run" if final is None else "—"
+        row.update({f"{kind} {SPLIT_TITLES[s]}": _pct(r["success"][s]) if r else missing for s in SPLITS})
+        row[f"{kind} env steps"] = f"{r['env_steps']:,}" if r else missing
+    planned = {n.name: planned_env_steps(n.params) for n in nodes}
+    levels = [planned[n.name] for n in nodes if n.stage.name == level_stage.name]
+    row[BUDGET_COLUMNS[0]] = f"{sum(levels):,}" if levels else "—"
+    row[BUDGET_COLUMNS[1]] = f"{sum(v for v in planned.values() if v is not None):,}" + ("" if report else "+")
+    return row
 
 
 def run_summary(nodes: list) -> RunSummary | None:
@@ -83,6 +104,26 @@ def category_table(row: dict) -> list[list[str]]:
     for split in SPLITS:
         for cat, (n, rate) in sorted(row.get("per_category", {}).get(split, {}).items()):
             table.append([SPLIT_TITLES[split], cat, str(n), _pct(rate)])
+    return table
+
+
+def coverage_table(row: dict) -> list[list[str]]:
+    """Per split: objects evaluated, and the objects left out because they have no rest pose."""
+    table = [["split", "objects evaluated", "objects without a rest pose (not evaluated)"]]
+    for split in SPLITS:
+        if split in row.get("objects", {}):
+            missing = row["objects_without_pose"][split]
+            names = ", ".join(missing[:10]) + (f", ... ({len(missing) - 10} more)" if len(missing) > 10 else "")
+            table.append([SPLIT_TITLES[split], str(row["objects"][split]),
+                          f"{len(missing)}" + (f": {names}" if missing else "")])
+    return table
+
+
+def final_table(final: dict[str, dict]) -> list[list[str]]:
+    """The final generalists (best by train success): name, kind, env steps, success per split (%)."""
+    table = [["kind", "policy", "env steps"] + [SPLIT_TITLES[s] for s in SPLITS]]
+    for kind, r in final.items():
+        table.append([kind, r["name"], f"{int(r['env_steps']):,}"] + [_pct(r["success"].get(s)) for s in SPLITS])
     return table
 
 
@@ -110,21 +151,28 @@ def plot_curve(path: Path, rows: list[dict]) -> None:
 
 
 def run(ctx, inputs, params: ReportParams) -> dict:
-    rows = sorted((a.summary for a in inputs["evaluations"]), key=lambda r: r.get("order", 0))
+    rows = sorted((a.summary for a in inputs["evaluations"]), key=lambda r: r["order"])
     if not rows:
         raise ValueError("report: no evaluation artifacts were given; the pipeline declares none")
+    final = final_rows(rows)
+    if not final:
+        raise ValueError("report: no generalist was evaluated; the pipeline declares only specialist teams")
     table = main_table(rows, params.include_paper)
     write_csv(ctx.out_dir / "main_table.csv", table)
-    final = rows[-1]
-    cats = category_table(final)
+    shown = final.get("vision", final.get("state"))
+    cats = category_table(shown)
     write_csv(ctx.out_dir / "per_category.csv", cats)
     plot_curve(ctx.out_dir / "success_curve.png", rows)
-    text = [f"# {params.title}", "", "## Main table (success %)", "", markdown(table), "",
-            f"## Per category: {final['name']}", "", markdown(cats), "",
+    text = [f"# {params.title}", "", "## Final generalists (best train success of each kind)", "",
+            markdown(final_table(final)), "", "## Main table (success %)", "", markdown(table), "",
+            "## Objects evaluated", "", markdown(coverage_table(shown)), "",
+            f"## Per category: {shown['name']}", "", markdown(cats), "",
             "![success through the pipeline](success_curve.png)", ""]
     (ctx.out_dir / "report.md").write_text("\n".join(text))
-    return {"rows": [{"name": r["name"], "kind": r["kind"], "success": r["success"]} for r in rows],
-            "final": final["name"]}
+    keep = ("name", "kind", "role", "env_steps", "success")
+    return {"rows": [{k: r[k] for k in keep} for r in rows],
+            "final": {kind: {k: r[k] for k in keep} for kind, r in final.items()},
+            "objects_without_pose": {sp: len(names) for sp, names in shown["objects_without_pose"].items()}}
 
 
 report_stage = Stage(name="report", params=ReportParams, run=run, code_version="1")

@@ -43,11 +43,19 @@ class TaskSampleParams:
             raise ValueError("task_samples: num_samples or per_object must be >= 1")
 
 
+def split_objects(objects: list[dict], poses: dict, split: str) -> tuple[list[int], list[str]]:
+    """The split's objects that have a rest pose (indices), and the names of those that have none
+    (they cannot be placed, so no task holds them: evaluation reports them as not evaluated)."""
+    has_pose = set(np.unique(poses["object_index"]).tolist())
+    members = [i for i, o in enumerate(objects) if o["split"] == split]
+    return [i for i in members if i in has_pose], [objects[i]["name"] for i in members if i not in has_pose]
+
+
 def draw_tasks(objects: list[dict], poses: dict, params: TaskSampleParams) -> dict[str, np.ndarray]:
     """Object, pose and yaw indices of the sampled tasks (deterministic from the seed)."""
     rng = np.random.default_rng(params.seed)
     pose_obj = poses["object_index"]
-    split = [i for i, o in enumerate(objects) if o["split"] == params.split and np.any(pose_obj == i)]
+    split, _ = split_objects(objects, poses, params.split)
     if not split:
         raise ValueError(f"task_samples: the dataset has no objects with rest poses in split {params.split!r}")
     if params.per_object > 0:
@@ -87,8 +95,13 @@ def run(ctx, inputs, params: TaskSampleParams) -> dict:
     counts = {c: int(n) for c, n in zip(*np.unique(category, return_counts=True))}
     (ctx.out_dir / "categories.json").write_text(json.dumps(counts, indent=1, sort_keys=True))
     n_obj = (frames["label"] == 1).sum(1)
+    _, without_pose = split_objects(objects, poses, params.split)
+    if without_pose:
+        ctx.log.warning("%s: %d objects have no rest pose and get no task: %s", params.split, len(without_pose),
+                        ", ".join(without_pose[:20]))
     return {"split": params.split, "tasks": int(len(category)), "objects": int(len(np.unique(draws["object_index"]))),
-            "categories": len(counts), "mean_object_points": float(n_obj.mean())}
+            "categories": len(counts), "mean_object_points": float(n_obj.mean()),
+            "objects_without_pose": without_pose}
 
 
 task_samples_stage = Stage(name="task_samples", params=TaskSampleParams, run=run, code_version="1", gpu=True)

@@ -1,10 +1,11 @@
 """`workflow compare CONFIG...`: the ablation table, the final results of several configs side by side.
 
 Each config is resolved from the cache only (like `workflow status`) and its experiment's registered
-`compare_row` turns the resolved nodes into the config's row; a config whose result is not computed
-yet is listed as "not run". Configs of different experiments share one table (each fills its own
-columns). Variants of one preset share their upstream artifacts, so running them one after the other
-recomputes only what each changes.
+`compare_row` turns the resolved nodes into the config's row, also when expansion stopped at a result
+not cached yet (a row may then say what the config plans); a config without a row is listed as "not
+run". Configs of different experiments share one table (each fills its own columns). Variants of one
+preset share their upstream artifacts, so running them one after the other recomputes only what each
+changes.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ def register(sub) -> None:
 
 
 def compare_row(spec: str, store) -> dict[str, str] | None:
-    """The config's row from the cache (its experiment's `compare_row`); None if not computed yet."""
+    """The config's row from the cache (its experiment's `compare_row` of the nodes declared so far);
+    None where the experiment has nothing to show yet."""
     from workflow.config import ConfigError, load_config
     from workflow.registry import import_function
     from workflow.runner import cached_nodes
@@ -32,8 +34,8 @@ def compare_row(spec: str, store) -> dict[str, str] | None:
     if loaded.experiment.compare is None:
         raise ConfigError(f"config {spec}: experiment {loaded.experiment.name} registers no compare logic")
     row_of = import_function(loaded.experiment.compare, "compare")
-    nodes, complete = cached_nodes(loaded, store)
-    return row_of(nodes) if complete else None
+    nodes, _complete = cached_nodes(loaded, store)   # a row may describe what a pending config plans
+    return row_of(nodes)
 
 
 def comparison_table(rows: dict[str, dict[str, str] | None]) -> list[list[str]]:
