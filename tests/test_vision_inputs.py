@@ -68,7 +68,7 @@ def with_noise(obs: dict, gen: torch.Generator) -> dict:
 def test_privileged_observations_do_not_reach_a_vision_policy(env):
     student = vision_student(env)
     assert student.backbone is not None and not set(PRIVILEGED) & set(student.obs_groups)
-    team = Team([student], None, "cpu")
+    team = Team([student])
     gen = torch.Generator().manual_seed(1)
     obs = env.reset()
     for _ in range(4):
