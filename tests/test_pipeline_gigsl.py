@@ -21,11 +21,16 @@ Summaries = Callable[[Node], dict]
 
 
 def publish(store: Store, node: Node, summary: dict) -> None:
-    """An artifact at the node's key holding only `summary`."""
-    staging = store.new_staging()
+    """An artifact at the node's key holding only `summary`, with the manifest the engine would write."""
+    from artifacts.runs import now_iso
+
+    c = node.components
+    staging = store.new_staging(node.key)
     (staging / "summary.json").write_text(json.dumps(summary))
-    manifest = {"stage": node.stage.name, "partition": node.partition, "label": node.label, "params": {},
-                "inputs": node.components["inputs"], "versions": {}, "code_version": "1", "sources_hash": ""}
+    manifest = {"stage": c["stage"], "partition": c["partition"], "label": node.label, "key_format": c["key_format"],
+                "code_version": c["code_version"], "sources_hash": c["sources_hash"], "params": c["params"],
+                "inputs": c["inputs"], "key_versions": c["versions"], "versions": {}, "started": now_iso(),
+                "finished": now_iso(), "duration_s": 0.0, "host": "test"}
     with store.lock(node.key):
         store.publish(node.key, staging, manifest)
 

@@ -204,12 +204,12 @@ class GainParams:
     """The specialists' gain (GiGSL's stop rule): their team against the generalist they started from,
     paired on the same cluster tasks (train task samples, each routed to its own cluster's specialist)."""
 
-    max_tasks: int = 8192
+    max_tasks: int = field(default=8192, metadata={"range": "[1, inf)"})
     """Cluster tasks evaluated (a seeded random subset when there are more): the paired standard
     error is about sqrt(share of tasks the two disagree on / tasks), 0.35 % at 10 % and 8192 tasks."""
     env: EnvParams = field(default_factory=lambda: EnvParams(num_worlds=64))
-    """Worlds per batch of tasks (the pipeline passes the evaluation's)."""
-    seed: int = 0
+    """Worlds per batch of tasks."""
+    seed: int = field(default=0, metadata={"range": "[0, inf)"})
     """Subset and environment seed."""
 
 
