@@ -94,7 +94,7 @@ def run_summary(nodes: list) -> RunSummary | None:
         return None
     headline = tuple(f"{kind} ({row['name']}): " + ", ".join(f"{SPLIT_TITLES[s]} {_pct(row['success'].get(s))} %"
                                                             for s in SPLITS)
-                     for kind, row in final_rows(report.summary).items())
+                     for kind, row in report.summary["final"].items())
     return RunSummary(report=report.key, headline=headline)
 
 
