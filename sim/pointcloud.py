@@ -34,8 +34,8 @@ from sim.constants import (CAMERA_EYES, CAMERA_FOV_DEG, CAMERA_MAX_DEPTH, CAMERA
 from sim.hand_shapes import MISS as _MISS
 from sim.hand_shapes import HandShapes, ray_shape
 
-INVALID = -1
-"""Label of a cloud point that is no point (the world had no valid pixel); its xyz is 0."""
+HAND, OBJECT, INVALID = 0, 1, -1
+"""Point labels: a hand point, an object point, no point (the world had no valid pixel; its xyz is 0)."""
 _OVERSAMPLE = 2
 """The second pass keeps about this many times `points` valid pixels per world."""
 _KEY_RANGE = 1 << 30

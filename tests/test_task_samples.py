@@ -6,8 +6,10 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from sim.constants import CAMERA_EYES
+from sim.pointcloud import OBJECT
 from stages.objects.artifact import read_dataset
 from stages.objects.drop import quat_to_matrix
+from stages.unidexgrasp.autoencoder import OBJECT_LABEL
 from stages.unidexgrasp.dataset import DatasetParams, dataset_stage
 from stages.unidexgrasp.envs import EnvParams
 from stages.unidexgrasp.rest_poses import RestPoseParams, rest_poses_stage
@@ -37,20 +39,34 @@ def _yaw_matrix(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def test_object_points_lie_on_the_object_in_its_rest_pose(samples):
+@pytest.mark.parametrize("cloud,label", [("cloud", "label"), ("object_cloud", "object_label")])
+def test_object_points_lie_on_the_object_in_its_rest_pose(samples, cloud, label):
     ds, poses, t, summary = samples
-    assert summary["tasks"] == 6 and t["cloud"].shape == (6, 1024, 3) and t["label"].shape == (6, 1024)
+    assert summary["tasks"] == 6 and t[cloud].shape == (6, 1024, 3) and t[label].shape == (6, 1024)
     for i in range(len(t["yaw"])):
         obj, pose = int(t["object_index"][i]), int(t["pose_index"][i])
         v, f = ds.visual[obj]
         R = _yaw_matrix(float(t["yaw"][i])) @ quat_to_matrix(poses["quat"][pose].astype(float)[None])[0]
         mesh = trimesh.Trimesh(v @ R.T + [0.0, 0.0, float(poses["z"][pose])], f, process=False)
-        pts = t["cloud"][i][t["label"][i] == 1].astype(np.float64)     # table frame = rest-pose frame here
+        pts = t[cloud][i][t[label][i] == OBJECT].astype(np.float64)     # table frame = rest-pose frame here
         assert len(pts) > 50, f"task {i}: only {len(pts)} object points"
         # distance to a dense surface sample bounds the distance to the surface from above
         surface = mesh.sample(200_000, seed=i)
         dist = cKDTree(surface).query(pts)[0]
         assert dist.max() < 2e-3, (i, ds.objects[obj]["name"], dist.max())
+
+
+def test_the_object_cloud_holds_every_visible_object_pixel_not_the_fused_clouds_few(samples):
+    """The autoencoder's object cloud is drawn from a dense render: many more distinct object points
+    than the hand-dominated 1024-point P_0 holds, and only object points."""
+    _, _, t, summary = samples
+    assert OBJECT_LABEL == OBJECT
+    assert (t["object_label"] == OBJECT).all()
+    for i in range(len(t["yaw"])):
+        fused = len(np.unique(t["cloud"][i][t["label"][i] == OBJECT], axis=0))
+        dense = len(np.unique(t["object_cloud"][i], axis=0))
+        assert dense > 1.5 * fused, (i, dense, fused)
+    assert summary["mean_distinct_object_cloud_points"] > summary["mean_object_points"]
 
 
 def test_hand_points_are_labelled_and_above_the_object(samples):

@@ -2,8 +2,8 @@
 
 Its latent z is a task's geometry feature (GeoClustering, GeoCurriculum, and the state policy's
 `geometry` observation). The input is the object segment of the task's first-frame cloud P_0
-(points labelled object), resampled to the decoder's `num_points`: the paper encodes the object's
-point cloud, not the scene. It stays in the table frame, scaled by a constant (`CLOUD_SCALE`), not
+(task_samples' `object_cloud`: the object's visible pixels of a dense render), resampled to the
+decoder's `num_points`: the paper encodes the object's point cloud, not the scene. It stays in the table frame, scaled by a constant (`CLOUD_SCALE`), not
 normalised per cloud: the object's size and its rest pose and yaw are part of what makes a task's
 grasp differ, and per-cloud normalisation would erase them (a documented deviation from the
 reference's per-object unit-sphere normalisation). Training streams every task sample from the
@@ -26,7 +26,8 @@ from workflow.stage import Stage
 CLOUD_SCALE = 4.0
 """Table-frame clouds (metres, within ~0.25 m of the table-top centre) are multiplied by this."""
 OBJECT_LABEL = 1
-"""The point label of object points in P_0 (sim.pointcloud: 0 hand, 1 object, -1 no point)."""
+"""sim.pointcloud.OBJECT, the label of object points (not imported: this stage reads stored clouds and
+its key should not follow the renderer's code; tests/test_task_samples.py checks the two agree)."""
 READS_ROWS_WITH = ("artifacts/store.py",)
 """The samples' rows are read through `Artifact.npz_rows`, a method of an object this module does not
 import: its file enters the key explicitly."""
@@ -63,7 +64,7 @@ def object_points(cloud: Tensor, label: Tensor, num_points: int, generator: torc
 def object_clouds(samples, rows: np.ndarray, num_points: int, chunk: int, seed: int) -> Iterator[Tensor]:
     """Object clouds (B, num_points, 3) of task samples `rows` (in that order), read `chunk` rows at a time
     from the artifact; the resampling is fixed by `seed` and the chunk."""
-    cloud, label = samples.npz_rows("tasks.npz", "cloud"), samples.npz_rows("tasks.npz", "label")
+    cloud, label = samples.npz_rows("tasks.npz", "object_cloud"), samples.npz_rows("tasks.npz", "object_label")
     for i, s in enumerate(range(0, len(rows), chunk)):
         idx = np.sort(rows[s:s + chunk])
         back = np.argsort(np.argsort(rows[s:s + chunk]))         # memory-map reads in file order
@@ -129,7 +130,7 @@ def run(ctx, inputs, params: AutoencoderParams) -> dict:
     torch.save({k: v.cpu() for k, v in model.state_dict().items()}, ctx.out_dir / "autoencoder.pt")
     (ctx.out_dir / "autoencoder.json").write_text(json.dumps({"model": asdict(params.model), "cloud_scale": CLOUD_SCALE},
                                                              indent=1))
-    labels = samples.npz_rows("tasks.npz", "label")
+    labels = samples.npz_rows("tasks.npz", "object_label")
     empty = sum(int((~(np.asarray(labels[s:s + params.chunk]) == OBJECT_LABEL).any(1)).sum())
                 for s in range(0, n, params.chunk))
     return {"train_chamfer": history[-1] if history else float("nan"), "val_chamfer": val_loss,
