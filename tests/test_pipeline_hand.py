@@ -6,9 +6,9 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from artifacts.store import Store
+from toy.harness import node_keys
+
 from workflow.config import load_config
-from workflow.graph import Graph, Pending
 
 TOY = Path(__file__).parent / "data" / "toy_shadow_hand"
 NO_ENV = {"dataset", "rest_poses"}
@@ -17,13 +17,7 @@ NO_ENV = {"dataset", "rest_poses"}
 
 def _keys(store: Path, mapping: Path) -> dict[str, str]:
     """Node label -> key of the smoke DAG with the hand of `mapping`, as far as an empty store expands."""
-    loaded = load_config("smoke", [f"env.hand.mapping='{mapping}'"])
-    g = Graph(Store(store), status_only=True, out=lambda s: None)
-    try:
-        loaded.build(loaded.cfg, g)
-    except Pending:
-        pass
-    return {n.name: n.key for n in g.nodes}
+    return node_keys("smoke", store, [f"env.hand.mapping='{mapping}'"])
 
 
 def test_one_changed_byte_of_the_mjcf_file_changes_the_keys_of_every_env_stage(tmp_path):

@@ -66,16 +66,11 @@ def last_run(store: Path) -> dict:
     return json.loads(runs[-1].read_text())
 
 
-def node_keys(cfg: Path, store: Path) -> dict[str, str]:
-    """`{node name: key}` of a toy config as far as it can be declared (resolved from the cache only)."""
+def node_keys(cfg: Path | str, store: Path, overrides: list[str] | None = None) -> dict[str, str]:
+    """`{node name: key}` of a config as far as it can be declared (resolved from the cache only)."""
     from artifacts.store import Store
     from workflow.config import load_config
-    from workflow.graph import Graph, Pending
+    from workflow.runner import cached_nodes
 
-    loaded = load_config(str(cfg))
-    g = Graph(Store(store), status_only=True, out=lambda s: None)
-    try:
-        loaded.build(loaded.cfg, g)
-    except Pending:
-        pass
-    return {n.name: n.key for n in g.nodes}
+    nodes, _ = cached_nodes(load_config(str(cfg), overrides or []), Store(store))
+    return {n.name: n.key for n in nodes}
