@@ -80,7 +80,8 @@ def _samples_artifact(path, clouds: np.ndarray, labels: np.ndarray):
     from artifacts.store import Artifact
 
     path.mkdir()
-    np.savez(path / "tasks.npz", cloud=clouds.astype(np.float16), label=labels.astype(np.int8))
+    cloud, label = clouds.astype(np.float16), labels.astype(np.int8)
+    np.savez(path / "tasks.npz", cloud=cloud, label=label, object_cloud=cloud, object_label=label)
     return Artifact("0" * 64, path, {"stage": "task_samples", "files": {}})
 
 

@@ -54,5 +54,10 @@ def test_mt10_smoke_runs_then_is_all_hits(tmp_path, capsys):
     assert head[:2] == ["config", "benchmark"] and "iGSL (to saturation) success %" in head
     igsl = rows[str(one_seed)][head.index("iGSL (to saturation) success %")]
     assert igsl == f"{summary['igsl']['success_mean']:.1f} ± {summary['igsl']['success_std']:.1f}"
-    assert rows["smoke"][1:] == ["not run"] * (len(head) - 1)  # the UniDexGrasp config, not in this store
+    # the UniDexGrasp config, not in this store: none of Meta-World's columns, its own results not run,
+    # and nothing declared yet ("+": its expansion is pending)
+    smoke, mt10 = dict(zip(head[1:], rows["smoke"][1:])), dict(zip(head[1:], rows[str(one_seed)][1:]))
+    assert all(smoke[c] == "—" for c, v in mt10.items() if v != "—")
+    assert smoke["state env steps"] == smoke["vision env steps"] == "not run"
+    assert smoke["training env steps (planned)"] == "0+"
     assert (tmp_path / "ablation.csv").read_text().startswith("config,benchmark,")
