@@ -27,6 +27,13 @@ CLOUD_COLOURS = np.array([[60, 90, 220], [240, 120, 20]], dtype=np.uint8)
 """Point colour by label: 0 hand, 1 object."""
 
 
+def labelled_points(cloud: np.ndarray, label: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The points of one recorded cloud frame that a camera saw, and their colours: slots labelled
+    INVALID (-1, no point: a view with nothing in its crop box) are left out, not drawn at the origin."""
+    seen = label >= 0
+    return cloud[seen].astype(np.float32), CLOUD_COLOURS[label[seen]]
+
+
 def shape_mesh(shape: dict) -> trimesh.Trimesh:
     """A shape of `describe_bodies` as a mesh in its own frame (docs/design.md, shape sizes)."""
     kind, size = shape["type"], [float(s) for s in shape.get("size", [])]
@@ -115,10 +122,9 @@ class ReplayTab:
         scene.add_icosphere(f"{ROOT}/goal", radius=0.015, color=(220, 30, 30),
                             position=tuple(float(v) for v in ep.goal))
         if ep.cloud is not None:
-            self.cloud = scene.add_point_cloud(
-                f"{ROOT}/cloud", points=ep.cloud[0].astype(np.float32),
-                colors=CLOUD_COLOURS[np.clip(ep.cloud_label[0], 0, 1)], point_size=0.004,
-                position=TABLE_CENTRE)  # the cloud is in the table frame
+            points, colours = labelled_points(ep.cloud[0], ep.cloud_label[0])
+            self.cloud = scene.add_point_cloud(f"{ROOT}/cloud", points=points, colors=colours, point_size=0.004,
+                                               position=TABLE_CENTRE)  # the cloud is in the table frame
         self.episode = ep
         self.frame.max = max(1, ep.num_steps - 1)
         self.frame.value = 0
@@ -136,8 +142,7 @@ class ReplayTab:
                 frame.position = pose[:3].astype(np.float64)
                 frame.wxyz = xyzw_to_wxyz(pose[3:])
             if self.cloud is not None:
-                self.cloud.points = ep.cloud[t].astype(np.float32)
-                self.cloud.colors = CLOUD_COLOURS[np.clip(ep.cloud_label[t], 0, 1)]
+                self.cloud.points, self.cloud.colors = labelled_points(ep.cloud[t], ep.cloud_label[t])
         dist = float(np.linalg.norm(ep.object_pos[t] - ep.goal))
         self.info.content = (
             f"Frame {t} / {ep.num_steps - 1} · success **{bool(ep.success[t])}**"

@@ -40,3 +40,14 @@ def test_recorded_sim_episode_round_trips_with_consistent_frames(tmp_path):
     assert len(pts) > 20
     assert np.linalg.norm(pts.mean(0)[:2] - ep.body_q[-1, obj, :2]) < 0.02
     assert np.abs(pts - ep.body_q[-1, obj, :3]).max() < 0.05  # within the 5 x 4 x 3 cm box
+
+
+def test_replay_draws_only_the_points_a_camera_saw():
+    """A recorded cloud's INVALID slots (-1: no point, xyz 0) are not drawn; hand and object points
+    keep their colours."""
+    from dashboard.replay_tab import CLOUD_COLOURS, labelled_points
+
+    cloud = np.array([[0.1, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, 0.0]], np.float16)
+    points, colours = labelled_points(cloud, np.array([0, -1, 1, -1], np.int8))
+    np.testing.assert_array_equal(points, cloud[[0, 2]].astype(np.float32))
+    np.testing.assert_array_equal(colours, CLOUD_COLOURS[[0, 1]])
