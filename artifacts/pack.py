@@ -8,7 +8,7 @@ import tarfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from artifacts.store import Store
+from artifacts.store import CorruptArtifactError, Store
 
 
 @dataclass
@@ -17,6 +17,8 @@ class PackReport:
     """Keys of the artifacts in the tarball."""
     left_out: list[tuple[str, str, int]] = field(default_factory=list)
     """(key, label, bytes) of the artifacts over the size limit."""
+    corrupt: list[CorruptArtifactError] = field(default_factory=list)
+    """The artifacts whose manifest does not read as one (left out: recomputed where unpacked)."""
 
 
 def pack_store(store: Store, out: Path, max_artifact_bytes: int) -> PackReport:
@@ -30,9 +32,13 @@ def pack_store(store: Store, out: Path, max_artifact_bytes: int) -> PackReport:
         for key in store.keys():
             if not store.has(key):
                 continue                  # an unfinished publish: nothing to resume from
-            size = store.payload_bytes(key)
+            try:
+                label, size = store.manifest(key).get("label", "?"), store.payload_bytes(key)
+            except CorruptArtifactError as e:
+                report.corrupt.append(e)
+                continue
             if size > max_artifact_bytes:
-                report.left_out.append((key, store.manifest(key).get("label", "?"), size))
+                report.left_out.append((key, label, size))
                 continue
             d = store.object_dir(key)
             tar.add(d, arcname=str(d.relative_to(store.root)))

@@ -15,6 +15,7 @@ import signal
 import struct
 import subprocess
 import sys
+import tarfile
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -250,8 +251,8 @@ def test_an_edited_manifest_is_reported_by_verify_and_show(toy, capsys):
 
 
 def test_a_malformed_manifest_gives_one_line_everywhere(toy, capsys):
-    """A manifest with wrong types (inputs a list, params a number): ls, show, lineage, verify and
-    run each say so in a line, never with a traceback."""
+    """A manifest with wrong types (inputs a list, params a number): ls, show, lineage, verify, pack
+    and run each say so in a line, never with a traceback (pack leaves that artifact out)."""
     assert toy.wf("run", str(toy.cfg)) == 0
     keys = last_run(toy.store)["nodes"]
     path = Store(toy.store).object_dir(keys["merge"]["key"]) / "manifest.json"
@@ -265,6 +266,12 @@ def test_a_malformed_manifest_gives_one_line_everywhere(toy, capsys):
     _one_error(capsys, "inputs must be a table of keys or key lists")
     assert toy.wf("verify") == 1
     assert "malformed" in capsys.readouterr().out
+    assert toy.wf("pack", str(toy.tmp / "resume.tgz")) == 0          # the rest is packed, the bad one named
+    out = capsys.readouterr().out
+    assert f"left out {keys['merge']['key'][:12]}: manifest.json is malformed" in out and "Traceback" not in out
+    with tarfile.open(toy.tmp / "resume.tgz") as tar:
+        packed = {Path(n).parts[2] for n in tar.getnames() if n.startswith("objects/") and len(Path(n).parts) > 2}
+    assert keys["merge"]["key"] not in packed and keys["iter0.refine"]["key"] in packed
     assert toy.wf("run", str(toy.cfg)) == 1
     err = capsys.readouterr().err
     assert "Traceback" not in err and "malformed" in err and "--force merge" in err

@@ -25,6 +25,8 @@ def _pack(args) -> int:
         print(f"error: --max-artifact-mib must be >= 0, got {args.max_artifact_mib}")
         return 2
     report = pack_store(Store(args.store), args.out, int(args.max_artifact_mib * 2**20))
+    for e in report.corrupt:
+        print(f"  left out {e.key[:12]}: {'; '.join(e.problems)} (corrupt: recomputed where this is unpacked)")
     for key, label, size in report.left_out:
         print(f"  left out {key[:12]} {label} ({size / 2**20:.1f} MiB): recomputed where this is unpacked")
     print(f"{args.out}: {len(report.packed)} artifacts, {args.out.stat().st_size / 2**20:.1f} MiB")
