@@ -362,7 +362,7 @@ class Graph:
             if self.store.scratch_dir(n.key).is_dir():
                 return "not in store: an earlier run did not finish it (its scratch dir is kept)"
             if prev.get("state") in ("hit", "computed"):
-                return "not in store any more (removed by gc or verify --delete)"
+                return "not in store any more (removed by gc or verify --delete, or left out of a workflow pack)"
             return f"not in store: the last run left it {prev.get('state')}"
         reasons = explain_change(prev["components"], n.components, prev.get("source_files"), n.source_files)
         return "; ".join(reasons) or "key changed"
