@@ -149,6 +149,18 @@ def test_real_stages_hash_what_they_reach_and_not_the_other_experiment():
     assert not any(f.startswith("workflow/") for fs in files.values() for f in fs)
 
 
+def test_meta_world_keys_follow_the_benchmark_and_its_physics_not_the_grasp_simulator():
+    """A metaworld, mujoco or gymnasium release changes the Meta-World stages' versions component;
+    a newton or warp release does not (they run none of it)."""
+    from workflow.keys import package_versions
+    from stages.metaworld.goals import goals_stage
+    from stages.metaworld.train import distill_stage, generalist_stage, specialist_stage
+
+    for stage in (goals_stage, generalist_stage, specialist_stage, distill_stage):
+        names = set(package_versions(stage.packages))
+        assert {"metaworld", "mujoco", "gymnasium"} <= names and not {"newton", "warp-lang"} & names, stage.name
+
+
 _PROBE = r"""
 import builtins, importlib, importlib.util, json, os, pkgutil, sys
 

@@ -12,8 +12,9 @@ import numpy as np
 from stages.metaworld.env import benchmark_goals
 from workflow.stage import Stage
 
-VERSIONS = "metaworld==3.0.0"
-"""code_version of the Meta-World stages: the library's behaviour enters their keys through it."""
+PACKAGES = ("torch", "metaworld", "mujoco", "gymnasium")
+"""Packages whose release enters the Meta-World stages' keys: the benchmark, the physics and env API
+it runs on, and the learning library (none of the grasp simulator's)."""
 
 
 @dataclass
@@ -30,4 +31,4 @@ def run_goals(ctx, inputs, p: GoalParams) -> dict:
     return {"benchmark": p.benchmark, "tasks": list(goals), "goals_per_task": int(next(iter(goals.values())).shape[0])}
 
 
-goals_stage = Stage("metaworld_goals", GoalParams, run_goals, code_version=VERSIONS)
+goals_stage = Stage("metaworld_goals", GoalParams, run_goals, packages=PACKAGES)

@@ -96,4 +96,4 @@ def run_report(ctx, inputs, p: ReportParams) -> dict:
             for m, r in rows.items()}
 
 
-report_stage = Stage("metaworld_report", ReportParams, run_report)
+report_stage = Stage("metaworld_report", ReportParams, run_report, packages=())  # tables from JSON summaries

@@ -21,7 +21,7 @@ from stages.algo.dagger import DAgger, DAggerConfig
 from stages.algo.ppo import PPO, PPOConfig
 from stages.algo.training import train_resumable
 from stages.metaworld.env import NUM_TASKS, MetaWorldConfig, MetaWorldVecEnv, task_names
-from stages.metaworld.goals import VERSIONS
+from stages.metaworld.goals import PACKAGES
 from workflow.stage import Stage
 
 @dataclass
@@ -172,8 +172,8 @@ def run_specialist(ctx, inputs, p: TrainParams) -> dict:
     return _run_ppo(ctx, inputs, p, [int(ctx.partition)])
 
 
-generalist_stage = Stage("metaworld_ppo", TrainParams, run_generalist, code_version=VERSIONS)
-specialist_stage = Stage("metaworld_specialist", TrainParams, run_specialist, code_version=VERSIONS)
+generalist_stage = Stage("metaworld_ppo", TrainParams, run_generalist, packages=PACKAGES)
+specialist_stage = Stage("metaworld_specialist", TrainParams, run_specialist, packages=PACKAGES)
 
 
 # --- distillation ------------------------------------------------------------------------------
@@ -196,4 +196,4 @@ def run_distill(ctx, inputs, p: DistillParams) -> dict:
         return {**_finish(ctx, student, env, p.env, dagger, last, t0, (team, team_wall)), "cycle": p.cycle}
 
 
-distill_stage = Stage("metaworld_distill", DistillParams, run_distill, code_version=VERSIONS)
+distill_stage = Stage("metaworld_distill", DistillParams, run_distill, packages=PACKAGES)
