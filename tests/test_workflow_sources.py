@@ -126,6 +126,34 @@ def test_editing_a_module_two_imports_away_misses_the_stage_and_descendants(chai
     assert total["total"] == 4 * (1 + 2 + 3)  # the edited code ran: a stale hit would say 18
 
 
+def test_code_edited_during_a_run_is_never_filed_under_the_key_of_the_code_it_replaced(chain, capsys):
+    """A dynamic pipeline declares nodes late: a module edited after the run imported it keeps the
+    key of the code that runs, and the node fails in a line naming the file instead of publishing;
+    the next run computes it with the edited code."""
+    from chaintoy.scale import ScaleParams, scale_stage
+    from chaintoy.source import SourceParams, source_stage
+
+    from artifacts.store import Store
+    from workflow.graph import Graph, StageFailed
+
+    pkg, args, store = chain
+    g = Graph(Store(store))
+    src = g.node(source_stage, SourceParams(), label="source")
+    g.result(src)
+    (pkg / "deep.py").write_text("FACTOR = 4\n")            # edited while the run goes on
+    scale = g.node(scale_stage, ScaleParams(), label="scale", inputs={"source": src})
+    with pytest.raises(StageFailed) as failed:
+        g.result(scale)
+    assert "chaintoy/deep.py changed on disk after this run made the key of scale" in failed.value.message
+    assert not Store(store).has(scale.key)
+    _forget("chaintoy")
+    assert main(["run", *args]) == 0
+    nodes = last_run(store)["nodes"]
+    assert nodes["source"]["state"] == "hit" and nodes["scale"]["key"] != scale.key
+    assert json.loads(store.joinpath("objects", nodes["scale"]["key"][:2], nodes["scale"]["key"],
+                                     "summary.json").read_text())["total"] == 4 * (1 + 2 + 3)
+
+
 def test_a_key_format_change_is_named_as_such_not_as_every_file(chain, capsys, monkeypatch):
     from workflow import keys
 

@@ -26,6 +26,7 @@ from artifacts.metrics import MetricsWriter, read_metrics, summarize
 from artifacts.runs import now_iso
 from artifacts.store import Store
 from workflow.keys import DEFAULT_PACKAGES, package_versions
+from workflow.sources import changed_sources
 from workflow.stage import Stage, StageContext
 
 RESERVED = (MANIFEST, SUMMARY, METRICS, METRICS_SUMMARY)
@@ -58,6 +59,9 @@ class Task:
     store_root: str
     force: bool = False
     gpu: bool = False
+    source_files: dict[str, str] = field(default_factory=dict)
+    """The {path: sha256} of the stage's code that its key hashed; checked before the run and before
+    publishing, so code edited during a run is never filed under the key of the code it replaced."""
 
 
 @dataclass
@@ -140,6 +144,20 @@ def execute(task: Task) -> Outcome:
         return out
 
 
+class SourcesChanged(Exception):
+    """The stage's code on disk is not the code its key hashed."""
+
+    def __init__(self, label: str, files: list[str]):
+        super().__init__(f"{', '.join(files)} changed on disk after this run made the key of {label} (the key "
+                         f"hashes the code as the run found it), so its result is not published; run "
+                         f"`workflow run` again to compute it with the code as it is now")
+
+
+def _check_sources(task: Task) -> None:
+    if changed := changed_sources(task.source_files):
+        raise SourcesChanged(task.label, changed)
+
+
 def _compute(store: Store, task: Task) -> Outcome:
     stage = import_stage(task.stage_module, task.stage_name)
     inputs = {name: [store.open(k) for k in v] if isinstance(v, list) else store.open(v)
@@ -155,6 +173,7 @@ def _compute(store: Store, task: Task) -> Outcome:
                        partition=task.partition, checkpoint=ckpt, label=task.label)
     started, t0 = now_iso(), time.monotonic()
     try:
+        _check_sources(task)
         summary = stage.run(ctx, inputs, task.params)
         summary = {} if summary is None else summary
         if not isinstance(summary, dict):
@@ -163,6 +182,7 @@ def _compute(store: Store, task: Task) -> Outcome:
         clash = [n for n in RESERVED if (staging / n).exists()]
         if clash:
             raise ValueError(f"the stage wrote reserved file name(s) {clash} into ctx.out_dir")
+        _check_sources(task)
     except Exception as e:
         metrics.close()
         shutil.rmtree(staging, ignore_errors=True)

@@ -128,7 +128,8 @@ class Graph:
         self.nodes: list[Node] = []
         self._by_name: dict[str, Node] = {}
         self._sources = SourceIndex()
-        """Each module parsed and hashed once per graph."""
+        """Each module parsed and hashed once per graph; the modules already imported, now."""
+        self._sources.snapshot_loaded()
         self._stage_files: dict[tuple, dict[str, str]] = {}
         self._stages: dict[str, Stage] = {}
         self._done_keys: set[str] = set()
@@ -321,7 +322,7 @@ class Graph:
                   for name, v in n.inputs.items()}
         task = Task(n.stage.module, n.stage.name, n.label, n.key, n.partition, n.params,
                     inputs, n.components, str(self.store.root),
-                    force=n.forced and n.key not in self._done_keys, gpu=n.stage.gpu)
+                    force=n.forced and n.key not in self._done_keys, gpu=n.stage.gpu, source_files=n.source_files)
         return self.executor.submit(task)
 
     def _finish(self, n: Node, fut: Future) -> StageFailed | None:

@@ -168,9 +168,18 @@ class SourceIndex:
         return path.resolve().relative_to(self.root).as_posix()
 
     def sha256(self, path: Path) -> str:
+        path = path.resolve()
         if path not in self._sha:
             self._sha[path] = hashlib.sha256(path.read_bytes()).hexdigest()
         return self._sha[path]
+
+    def snapshot_loaded(self) -> None:
+        """Hash now the file of every project module this process has imported: a node declared later
+        (a dynamic pipeline declares some after hours) keys the code that runs, not a later edit of it."""
+        for mod in list(sys.modules.values()):
+            file = getattr(mod, "__file__", None)
+            if file and file.endswith(".py") and self._is_project((Path(file), [])) and Path(file).is_file():
+                self.sha256(Path(file))
 
     def stage_files(self, stage) -> dict[str, str]:
         """`{relpath: sha256}` of the stage's code identity plus its declared `extra_sources`."""
@@ -183,6 +192,21 @@ class SourceIndex:
             for f in _walk(p):
                 files[self._rel(f) if f.resolve().is_relative_to(self.root) else f.as_posix()] = self.sha256(f)
         return dict(sorted(files.items()))
+
+
+def changed_sources(files: dict[str, str], root: Path | None = None) -> list[str]:
+    """The files of a node's code identity (`stage_files`' {path: sha256}) whose text on disk is no
+    longer what its key hashed (edited or removed)."""
+    root = (root or PROJECT_ROOT).resolve()
+    out = []
+    for rel, sha in files.items():
+        p = Path(rel) if Path(rel).is_absolute() else root / rel
+        try:
+            if hashlib.sha256(p.read_bytes()).hexdigest() != sha:
+                out.append(rel)
+        except OSError:
+            out.append(rel)
+    return out
 
 
 def _walk(path: Path) -> list[Path]:
