@@ -49,6 +49,7 @@ def test_walk_follows_relative_function_level_and_submodule_imports_only(importa
             from . import mod_as_name
             from .sub import VALUE
             from pkg.attrs import CONSTANT
+            from pkg.starred import *
             if TYPE_CHECKING:
                 from pkg import typing_only
             else:
@@ -58,6 +59,9 @@ def test_walk_follows_relative_function_level_and_submodule_imports_only(importa
                 import pkg.lazy
             """,
         "pkg/mod_as_name.py": "",
+        "pkg/starred/__init__.py": "__all__ = ['named']\n",
+        "pkg/starred/named.py": "",
+        "pkg/starred/unnamed.py": "",
         "pkg/attrs.py": "CONSTANT = 2\n",
         "pkg/typing_only.py": "",
         "pkg/runtime_else.py": "",
@@ -67,7 +71,7 @@ def test_walk_follows_relative_function_level_and_submodule_imports_only(importa
     })
     got = set(SourceIndex().closure("pkg.stage"))
     assert got == {"pkg", "pkg.stage", "pkg.mod_as_name", "pkg.sub", "pkg.sub.helper", "pkg.attrs",
-                   "pkg.runtime_else", "pkg.lazy", "pkg.deeper"}
+                   "pkg.runtime_else", "pkg.lazy", "pkg.deeper", "pkg.starred", "pkg.starred.named"}
     # `from pkg.attrs import CONSTANT` is an attribute: pkg.attrs counts, no pkg.attrs.CONSTANT module
     assert "pkg.typing_only" not in got and "pkg.unrelated" not in got
 

@@ -6,6 +6,7 @@ followed transitively, without importing anything:
   (that never runs);
 - relative imports resolve against the importing module's package;
 - `from pkg import name` counts `pkg.name` when it is a module and only `pkg` when it is an attribute;
+  `from pkg import *` counts the submodules a literal `__all__` of `pkg` names;
 - importing `a.b.c` runs `a/__init__.py` and `a/b/__init__.py`, so those count too.
 Only project modules count: those whose file lies under the project root (outside any
 site-packages); a third-party package enters the key through its release (`Stage.packages`).
@@ -55,7 +56,7 @@ class _ImportCollector(ast.NodeVisitor):
         self.found += [(a.name, 0, ()) for a in node.names]
 
     def visit_ImportFrom(self, node: ast.ImportFrom) -> None:
-        self.found.append((node.module or "", node.level, tuple(a.name for a in node.names if a.name != "*")))
+        self.found.append((node.module or "", node.level, tuple(a.name for a in node.names)))
 
 
 def _parents(name: str) -> list[str]:
@@ -137,10 +138,25 @@ class SourceIndex:
                     if level - 1 >= len(parts):
                         continue  # beyond the top-level package: Python refuses it too
                     module = ".".join(parts[:len(parts) - level + 1] + ([module] if module else []))
+                if "*" in names:  # runs the submodules the package's __all__ names
+                    names = tuple(n for n in names if n != "*") + self._all(module)
                 candidates = _parents(module) + [f"{module}.{n}" for n in names]
                 out.update((c, None) for c in candidates if c != name and self._locate(c) is not None)
         self._imports[name] = list(out)
         return self._imports[name]
+
+    def _all(self, name: str) -> tuple[str, ...]:
+        """The names a module's literal `__all__` lists (empty when it has none or builds it)."""
+        where = self._locate(name)
+        if where is None or where[0] is None:
+            return ()
+        for stmt in ast.parse(where[0].read_bytes()).body:
+            if isinstance(stmt, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__all__" for t in stmt.targets):
+                try:
+                    return tuple(str(n) for n in ast.literal_eval(stmt.value))
+                except ValueError:
+                    return ()
+        return ()
 
     def closure(self, module: str) -> dict[str, Path]:
         """{module: file} of `module` and every project module it imports, transitively."""
