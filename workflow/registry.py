@@ -2,7 +2,9 @@
 
 The engine imports no experiment by itself. It reads registry modules by name: this project's
 `stages.registry`, plus any listed (comma-separated) in $DEXFORGE_EXPERIMENTS, e.g. a package of
-your own outside the repository. A registry module holds plain data, so reading it is cheap:
+your own. Its stages must live inside the project root (a stage's key hashes project files only,
+workflow/sources.py), so put such a package in the checkout, not in site-packages. A registry module
+holds plain data, so reading it is cheap:
 
     EXPERIMENTS = (Experiment("unidexgrasp", pipelines=("stages.unidexgrasp.pipeline:build",),
                               presets=Path(__file__).parent / "unidexgrasp" / "presets",
