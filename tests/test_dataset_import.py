@@ -61,6 +61,18 @@ def test_folder_content_enters_the_params(folder):
     assert with_folder_hash(p0).folder_hash != p0.folder_hash
 
 
+def test_a_gltf_buffer_beside_the_mesh_enters_the_folder_hash(tmp_path):
+    """A .gltf keeps its geometry in .bin buffers: another buffer is another dataset key."""
+    folder = tmp_path / "meshes"
+    (folder / "box").mkdir(parents=True)
+    trimesh.creation.box((0.1, 0.1, 0.1)).export(folder / "box" / "model.gltf")
+    buffers = sorted((folder / "box").glob("*.bin"))
+    assert buffers, "trimesh wrote the geometry into .bin buffers"
+    before = with_folder_hash(DatasetParams(source="folder", folder=str(folder))).folder_hash
+    buffers[0].write_bytes(buffers[0].read_bytes()[::-1])
+    assert with_folder_hash(DatasetParams(source="folder", folder=str(folder))).folder_hash != before
+
+
 def test_cli_imports_into_the_store(folder, tmp_path, capsys, monkeypatch):
     from workflow.cli import main
     monkeypatch.setenv("DEXFORGE_COACD_CACHE", str(tmp_path / "coacd"))
@@ -73,3 +85,15 @@ def test_cli_imports_into_the_store(folder, tmp_path, capsys, monkeypatch):
     assert len(manifests) == 1
     objects = json.loads((manifests[0].parent / "objects.json").read_text())
     assert {o["category"]: o["split"] for o in objects} == {"ball": "train", "box": "train", "can": "test_unseen"}
+
+
+def test_the_coacd_memo_misses_when_its_own_code_changes(tmp_path, monkeypatch):
+    """The memo is keyed on the decomposition module's text, so an edit to how CoACD is called or which
+    pieces are kept never reads back pieces made by the old code."""
+    from stages.objects import decompose as dec
+
+    box = trimesh.creation.box((0.1, 0.08, 0.06))
+    assert dec.decompose((box.vertices, box.faces), CoacdParams(), tmp_path)[1] is False
+    assert dec.decompose((box.vertices, box.faces), CoacdParams(), tmp_path)[1] is True
+    monkeypatch.setattr(dec, "_CODE", "the module after an edit")
+    assert dec.decompose((box.vertices, box.faces), CoacdParams(), tmp_path)[1] is False

@@ -1,7 +1,8 @@
 """Convex decomposition of imported meshes with CoACD, cached by content.
 
 The cache is a pure memo: an entry is keyed by the sha256 of the mesh's vertex/face bytes, the
-CoACD parameters and CoACD's version, so a hit returns exactly what a fresh run would. An entry
+CoACD parameters, CoACD's release and this module's text, so a hit returns exactly what a fresh run
+would. An entry
 that does not read back as pieces (a torn or corrupt file) is recomputed and rewritten.
 """
 
@@ -13,6 +14,7 @@ import logging
 import os
 import zipfile
 from dataclasses import asdict, dataclass
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +23,8 @@ from .artifact import save_npz
 from .geometry import MAX_PIECE_VERTICES, Mesh, convex_hull
 
 log = logging.getLogger(__name__)
+_CODE = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+"""This module's text, in every memo key: an edit to the CoACD call or the piece filter misses."""
 
 
 @dataclass(frozen=True)
@@ -45,11 +49,12 @@ def default_cache_dir() -> Path:
 
 
 def _key(mesh: Mesh, params: CoacdParams) -> str:
-    import coacd
+    """The memo key: the mesh's bytes, the params, CoACD's release (coacd has no `__version__`) and
+    this module's own text (how CoACD is called and which pieces are kept)."""
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(mesh[0], np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh[1], np.int64).tobytes())
-    h.update(json.dumps({"params": asdict(params), "coacd": getattr(coacd, "__version__", "1"),
+    h.update(json.dumps({"params": asdict(params), "coacd": metadata.version("coacd"), "code": _CODE,
                          "max_vertices": MAX_PIECE_VERTICES}, sort_keys=True).encode())
     return h.hexdigest()
 

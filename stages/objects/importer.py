@@ -52,11 +52,15 @@ def refused_links(folder: Path) -> list[tuple[str, str]]:
 
 
 def folder_hash(folder: Path) -> str:
-    """sha256 over the relative paths and bytes of the folder's mesh files, and the paths of the
-    links it refuses (the cache key of a folder-sourced dataset must change when any file does)."""
+    """sha256 over the relative paths and bytes of every file in the folder (not only the meshes: a
+    .gltf reads its geometry from .bin buffers beside it), and the paths of the links it refuses (the
+    cache key of a folder-sourced dataset must change when any file it may read does)."""
     h = hashlib.sha256()
-    files, refused = _scan(folder)
-    for p in files:
+    _files, refused = _scan(folder)
+    real = Path(folder).resolve()
+    for p in sorted(Path(folder).rglob("*")):
+        if not p.is_file() or not p.resolve().is_relative_to(real):
+            continue
         h.update(p.relative_to(folder).as_posix().encode() + b"\0")
         h.update(hashlib.sha256(p.read_bytes()).digest())
     for rel, _reason in refused:
