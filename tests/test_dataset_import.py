@@ -9,6 +9,7 @@ import trimesh
 from stages.objects.artifact import read_dataset
 from stages.objects.decompose import CoacdParams, decompose
 from stages.objects.geometry import is_convex
+from stages.objects.importer import load_mesh
 from stages.unidexgrasp.dataset import DatasetParams, build_dataset, with_folder_hash
 
 
@@ -71,6 +72,22 @@ def test_a_gltf_buffer_beside_the_mesh_enters_the_folder_hash(tmp_path):
     before = with_folder_hash(DatasetParams(source="folder", folder=str(folder))).folder_hash
     buffers[0].write_bytes(buffers[0].read_bytes()[::-1])
     assert with_folder_hash(DatasetParams(source="folder", folder=str(folder))).folder_hash != before
+
+
+def test_a_gltf_buffer_outside_its_folder_is_never_read(tmp_path):
+    """A .gltf whose buffer uri climbs out of its folder (`../`) is skipped with the reason: what it would
+    read lies outside the hashed folder, so no dataset key could cover it."""
+    folder = tmp_path / "meshes"
+    (folder / "box").mkdir(parents=True)
+    gltf = folder / "box" / "model.gltf"
+    trimesh.creation.box((0.1, 0.1, 0.1)).export(gltf)
+    text = gltf.read_text()
+    for buffer in (folder / "box").glob("*.bin"):
+        buffer.rename(tmp_path / buffer.name)
+        text = text.replace(f'"{buffer.name}"', f'"../../{buffer.name}"')
+    gltf.write_text(text)
+    with pytest.raises(ValueError, match="cannot be parsed as GLTF.*escapes"):
+        load_mesh(gltf)
 
 
 def test_cli_imports_into_the_store(folder, tmp_path, capsys, monkeypatch):
