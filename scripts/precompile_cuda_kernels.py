@@ -28,9 +28,11 @@ def pack_cuda_binaries(cache: Path, arch: int, out: Path) -> int:
     how many files it packed."""
     files = [p for p in cache.rglob("*") if p.suffix == ".meta" or p.name.endswith(f".sm{arch}.cubin")]
     out.parent.mkdir(parents=True, exist_ok=True)
-    with tarfile.open(out, "w:gz") as tar:
+    partial = out.with_name(out.name + ".partial")   # a run killed mid-pack leaves no cache that looks whole
+    with tarfile.open(partial, "w:gz") as tar:
         for p in files:
             tar.add(p, arcname=str(p.relative_to(cache.parent)))
+    partial.replace(out)
     return len(files)
 
 

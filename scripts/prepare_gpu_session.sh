@@ -5,7 +5,7 @@
 # - .gpu/a, .gpu/b: the warp/newton bundle (../shared/gpu/stage.sh; about 4 min the first time).
 # - .whl/: manifold3d and coacd wheels for Python 3.12 at this machine's versions.
 # - .gpu_cache/warp_cache.tgz: the pipeline's CUDA kernels for sm_90 (scripts/precompile_cuda_kernels.py,
-#   about 7 min), rebuilt when sim/ or stages/ changed after it was made.
+#   about 7 min, beside the upstream), rebuilt when sim/ or stages/ changed after it was made.
 # - .gpu_cache/resume.tgz: .gpu_store packed less its artifacts over 8 MiB (the task samples' clouds,
 #   recomputed there in about 12 s). This script computes the preset's upstream into it through the task
 #   samples and evaluation task sets (rest poses at `small` size: about 200 s); whatever else the store
@@ -27,13 +27,24 @@ fi
 
 mkdir -p .gpu_cache
 newest_source=$(find sim stages -name '*.py' -newer .gpu_cache/warp_cache.tgz 2>/dev/null | head -1 || true)
+precompile=""
 if [ ! -f .gpu_cache/warp_cache.tgz ] || [ -n "$newest_source" ]; then
-  python3 scripts/precompile_cuda_kernels.py --out .gpu_cache/warp_cache.tgz
+  # Both the precompile and the upstream below are single-threaded Warp CPU work: run them side by side.
+  log=$(mktemp /tmp/precompile.XXXX.log)
+  echo "precompiling the CUDA kernels beside the upstream (log $log)"
+  python3 scripts/precompile_cuda_kernels.py --out .gpu_cache/warp_cache.tgz > "$log" 2>&1 &
+  precompile=$!
 fi
 
 python3 -m workflow.cli run "$preset" --store .gpu_store --until task_samples \
   --until eval_tasks.train --until eval_tasks.test_seen --until eval_tasks.test_unseen
 python3 -m workflow.cli pack --store .gpu_store .gpu_cache/resume.tgz
+if [ -n "$precompile" ] && ! wait "$precompile"; then
+  echo "error: the kernel precompile failed (log $log); the calls below would compile on the device" >&2
+  tail -n 5 "$log" >&2
+  exit 1
+fi
+[ -z "$precompile" ] || tail -n 6 "$log"
 
 tree_bytes=$(git ls-files -z --cached --others --exclude-standard | du -cb --files0-from=- | tail -1 | cut -f1)
 limit=$((64 * 1024 * 1024))
