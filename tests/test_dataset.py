@@ -90,3 +90,7 @@ def test_bad_params_name_the_problem(tmp_path):
         build_dataset(DatasetParams(categories=("mug", "teapot"), n_train=2, n_test_seen=0, n_test_unseen=0), tmp_path)
     with pytest.raises(ValueError, match="source"):
         build_dataset(DatasetParams(source="web"), tmp_path)
+    with pytest.raises(ValueError, match=r"n_train = -1 is outside \[0, inf\); scales = \(0.1, 1.5\) is outside \(0, 1\]"):
+        build_dataset(DatasetParams(n_train=-1, scales=(0.1, 1.5)), tmp_path)
+    with pytest.raises(ValueError, match="scales = \\(\\) is empty"):
+        build_dataset(DatasetParams(scales=()), tmp_path)

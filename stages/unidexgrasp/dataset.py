@@ -15,6 +15,7 @@ from stages.objects.artifact import SPLITS, record, write_dataset
 from stages.objects.decompose import CoacdParams
 from stages.objects.importer import category_of, folder_hash, import_file, mesh_files, refused_links
 from stages.objects.procedural import generate, plan, stable_seed
+from workflow.config import range_problems
 from workflow.stage import Stage
 
 PAPER_SCALES = (0.06, 0.08, 0.10, 0.12, 0.15)
@@ -132,14 +133,11 @@ def _folder(p: DatasetParams, progress: Callable, cache_dir: Path | None) -> tup
 
 
 def _check(p: DatasetParams) -> None:
-    bad = [f"{k}={getattr(p, k)} (must be >= 0)" for k in ("n_train", "n_test_seen", "n_test_unseen")
-           if getattr(p, k) < 0]
-    if p.density <= 0:
-        bad.append(f"density={p.density} (must be > 0 kg/m^3)")
-    if not p.scales or min(p.scales) <= 0 or max(p.scales) > 1.0:
-        bad.append(f"scales={list(p.scales)} (object radii in metres, in (0, 1])")
-    if not 0.0 <= p.folder_test_seen_fraction < 1.0:
-        bad.append(f"folder_test_seen_fraction={p.folder_test_seen_fraction} (must be in [0, 1))")
+    """The fields' declared intervals (a stage's params pass the graph's same check; this is for direct
+    callers) and what an interval cannot say: there is at least one scale."""
+    bad = range_problems(p)
+    if not p.scales:
+        bad.append("scales = () is empty (give object radii in metres, in (0, 1])")
     if bad:
         raise ValueError("dataset params: " + "; ".join(bad))
 
