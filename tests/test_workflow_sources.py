@@ -105,6 +105,8 @@ def _status(args, capsys) -> dict[str, str]:
 
 
 def test_editing_a_module_two_imports_away_misses_the_stage_and_descendants(chain, capsys):
+    """`status` after an edit forgets the loaded modules first, as a new `workflow` process starts
+    without them: in this process the key describes the code it executed, which is the old text."""
     pkg, args, store = chain
     assert main(["run", *args]) == 0
     first = {n: r["key"] for n, r in last_run(store)["nodes"].items()}
@@ -117,6 +119,7 @@ def test_editing_a_module_two_imports_away_misses_the_stage_and_descendants(chai
     assert {n: r["key"] for n, r in last_run(store)["nodes"].items()} == first  # no key changed
 
     (pkg / "deep.py").write_text('"""Two imports away from the scale stage."""\n\nFACTOR = 4\n')
+    _forget("chaintoy")
     status = _status(args, capsys)
     assert status["source"].split()[0] == "hit"
     assert status["scale"].split()[0] == "pending" and "sources changed: chaintoy/deep.py" in status["scale"]
@@ -154,6 +157,36 @@ def test_code_edited_during_a_run_is_never_filed_under_the_key_of_the_code_it_re
     assert main(["run", *args]) == 0
     nodes = last_run(store)["nodes"]
     assert nodes["source"]["state"] == "hit" and nodes["scale"]["key"] != scale.key
+    assert json.loads(store.joinpath("objects", nodes["scale"]["key"][:2], nodes["scale"]["key"],
+                                     "summary.json").read_text())["total"] == 4 * (1 + 2 + 3)
+
+
+def test_a_module_edited_after_its_import_keys_the_code_that_runs_not_the_file(chain, capsys):
+    """The CLI imports a pipeline's stages before it makes the graph: an edit in between is not the
+    code this process runs, so the key hashes the text Python executed and the node fails on the
+    disk check instead of filing the old code's result under the new code's key."""
+    from chaintoy.scale import ScaleParams, scale_stage
+    from chaintoy.source import SourceParams, source_stage
+
+    from artifacts.manifest import sha256_text
+    from artifacts.store import Store
+    from workflow.graph import Graph, StageFailed
+
+    pkg, args, store = chain
+    executed = (pkg / "deep.py").read_text()
+    (pkg / "deep.py").write_text("FACTOR = 4\n")            # edited after the import, before the graph
+    g = Graph(Store(store))
+    src = g.node(source_stage, SourceParams(), label="source")
+    scale = g.node(scale_stage, ScaleParams(), label="scale", inputs={"source": src})
+    assert scale.source_files["chaintoy/deep.py"] == sha256_text(executed)
+    with pytest.raises(StageFailed) as failed:
+        g.result(scale)
+    assert "chaintoy/deep.py changed on disk after this run made the key of scale" in failed.value.message
+    assert not Store(store).has(scale.key)
+    _forget("chaintoy")
+    assert main(["run", *args]) == 0
+    nodes = last_run(store)["nodes"]
+    assert nodes["scale"]["key"] != scale.key
     assert json.loads(store.joinpath("objects", nodes["scale"]["key"][:2], nodes["scale"]["key"],
                                      "summary.json").read_text())["total"] == 4 * (1 + 2 + 3)
 

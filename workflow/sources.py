@@ -32,6 +32,27 @@ ENGINE = __name__.partition(".")[0]
 _SKIP_DIRS = {"__pycache__", ".git", ".pytest_cache"}
 _SKIP_SUFFIXES = {".pyc", ".pyo"}
 _THIRD_PARTY = {"site-packages", "dist-packages"}
+_EXECUTED: dict[Path, str] = {}
+"""{file: sha256} of each project module's text when this process last executed it (`_record_exec`)."""
+
+
+def _record_exec(event: str, args: tuple) -> None:
+    """Audit hook: hash a project module's file as Python executes it, so its key is the code that
+    runs even if the file is edited before a graph hashes it; a re-execution (reload) overwrites."""
+    if event != "exec":
+        return
+    try:
+        file = getattr(args[0], "co_filename", "")
+        if not file.endswith(".py"):
+            return
+        path, root = Path(file).resolve(), PROJECT_ROOT.resolve()
+        if path.is_relative_to(root) and not _THIRD_PARTY & set(path.relative_to(root).parts):
+            _EXECUTED[path] = hashlib.sha256(path.read_bytes()).hexdigest()
+    except Exception:  # an audit hook must never fail the code it watches
+        pass
+
+
+sys.addaudithook(_record_exec)
 
 
 def _is_type_checking(test: ast.expr) -> bool:
@@ -184,14 +205,17 @@ class SourceIndex:
         return path.resolve().relative_to(self.root).as_posix()
 
     def sha256(self, path: Path) -> str:
+        """The text this process executed for a module it imported, else the file as first read."""
         path = path.resolve()
+        if path in _EXECUTED:
+            return _EXECUTED[path]
         if path not in self._sha:
             self._sha[path] = hashlib.sha256(path.read_bytes()).hexdigest()
         return self._sha[path]
 
     def snapshot_loaded(self) -> None:
-        """Hash now the file of every project module this process has imported: a node declared later
-        (a dynamic pipeline declares some after hours) keys the code that runs, not a later edit of it."""
+        """Hash now the file of every project module imported before `_record_exec` was installed (the
+        first module to import the engine): a node declared later keys it as of now, not a later edit."""
         for mod in list(sys.modules.values()):
             file = getattr(mod, "__file__", None)
             if file and file.endswith(".py") and self._is_project((Path(file), [])) and Path(file).is_file():
