@@ -191,6 +191,40 @@ def test_a_module_edited_after_its_import_keys_the_code_that_runs_not_the_file(c
                                      "summary.json").read_text())["total"] == 4 * (1 + 2 + 3)
 
 
+_DATA_STAGE = """
+    from dataclasses import dataclass
+    from workflow.stage import Stage
+    @dataclass
+    class P:
+        pass
+    def run(ctx, inputs, p):
+        return {}
+    data_stage = Stage("data_reader", P, run, extra_sources=("data",), packages=())
+    """
+
+
+def test_a_file_added_to_an_extra_sources_dir_after_the_key_fails_the_node(importable, tmp_path):
+    """The disk check walks the declared dirs again: a file that was not there when the key was made
+    is not in the key, so the result must not be filed under it."""
+    from artifacts.store import Store
+    from workflow.graph import Graph, StageFailed
+
+    _tree(importable, {"datastage.py": _DATA_STAGE, "data/a.csv": "1\n"})
+    from datastage import data_stage
+
+    store = Store(tmp_path / "store")
+    store.prepare()
+    g = Graph(store)
+    node = g.node(data_stage)
+    assert set(node.source_files) == {"datastage.py", "data/a.csv"}
+    (importable / "data/sub").mkdir()
+    (importable / "data/sub/b.csv").write_text("2\n")
+    with pytest.raises(StageFailed) as failed:
+        g.result(node)
+    assert "data/sub/b.csv changed on disk after this run made the key of data_reader" in failed.value.message
+    assert not store.has(node.key)
+
+
 def test_a_key_format_change_is_named_as_such_not_as_every_file(chain, capsys, monkeypatch):
     from workflow import keys
 

@@ -61,7 +61,8 @@ class Task:
     gpu: bool = False
     source_files: dict[str, str] = field(default_factory=dict)
     """The {path: sha256} of the stage's code that its key hashed; checked before the run and before
-    publishing, so code edited during a run is never filed under the key of the code it replaced."""
+    publishing (the stage's `extra_sources` walked again, so an added file counts), so code edited
+    during a run is never filed under the key of the code it replaced."""
 
 
 @dataclass
@@ -153,8 +154,8 @@ class SourcesChanged(Exception):
                          f"`workflow run` again to compute it with the code as it is now")
 
 
-def _check_sources(task: Task) -> None:
-    if changed := changed_sources(task.source_files):
+def _check_sources(task: Task, stage: Stage) -> None:
+    if changed := changed_sources(task.source_files, extra_sources=stage.extra_sources):
         raise SourcesChanged(task.label, changed)
 
 
@@ -173,7 +174,7 @@ def _compute(store: Store, task: Task) -> Outcome:
                        partition=task.partition, checkpoint=ckpt, label=task.label)
     started, t0 = now_iso(), time.monotonic()
     try:
-        _check_sources(task)
+        _check_sources(task, stage)
         summary = stage.run(ctx, inputs, task.params)
         summary = {} if summary is None else summary
         if not isinstance(summary, dict):
@@ -182,7 +183,7 @@ def _compute(store: Store, task: Task) -> Outcome:
         clash = [n for n in RESERVED if (staging / n).exists()]
         if clash:
             raise ValueError(f"the stage wrote reserved file name(s) {clash} into ctx.out_dir")
-        _check_sources(task)
+        _check_sources(task, stage)
     except Exception as e:
         metrics.close()
         shutil.rmtree(staging, ignore_errors=True)

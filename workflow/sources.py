@@ -225,24 +225,33 @@ class SourceIndex:
         """`{relpath: sha256}` of the stage's code identity plus its declared `extra_sources`."""
         files = {self._rel(p): self.sha256(p) for p in self.closure(stage.module).values()}
         for src in stage.extra_sources:
-            p = Path(src) if Path(src).is_absolute() else self.root / src
-            if not p.exists():
+            if not (self.root / src).exists():
                 raise FileNotFoundError(f"stage {stage.name!r} declares extra source {src!r}, which does not "
                                         f"exist under {self.root}; fix the stage's `extra_sources`")
-            for f in _walk(p):
-                files[self._rel(f) if f.resolve().is_relative_to(self.root) else f.as_posix()] = self.sha256(f)
+        files.update((rel, self.sha256(f)) for rel, f in extra_files(stage.extra_sources, self.root).items())
         return dict(sorted(files.items()))
 
 
-def changed_sources(files: dict[str, str], root: Path | None = None) -> list[str]:
+def extra_files(extra_sources: tuple[str, ...], root: Path) -> dict[str, Path]:
+    """{path in the key: file} of every file the declared extra sources name now (dirs walked)."""
+    out = {}
+    for src in extra_sources:
+        for f in _walk(root / src):
+            out[f.resolve().relative_to(root).as_posix() if f.resolve().is_relative_to(root) else f.as_posix()] = f
+    return out
+
+
+def changed_sources(files: dict[str, str], root: Path | None = None,
+                    extra_sources: tuple[str, ...] = ()) -> list[str]:
     """The files of a node's code identity (`stage_files`' {path: sha256}) whose text on disk is no
-    longer what its key hashed (edited or removed)."""
+    longer what its key hashed (edited or removed), and files added since to its `extra_sources` dirs."""
     root = (root or PROJECT_ROOT).resolve()
+    now = extra_files(extra_sources, root)
     out = []
-    for rel, sha in files.items():
-        p = Path(rel) if Path(rel).is_absolute() else root / rel
+    for rel in sorted(set(files) | set(now)):
+        p = now.get(rel) or (Path(rel) if Path(rel).is_absolute() else root / rel)
         try:
-            if hashlib.sha256(p.read_bytes()).hexdigest() != sha:
+            if rel not in files or hashlib.sha256(p.read_bytes()).hexdigest() != files[rel]:
                 out.append(rel)
         except OSError:
             out.append(rel)
@@ -250,6 +259,7 @@ def changed_sources(files: dict[str, str], root: Path | None = None) -> list[str
 
 
 def _walk(path: Path) -> list[Path]:
+    """The files of `path` (itself if a file, none if missing), sorted; caches and dot files skipped."""
     if path.is_file():
         return [path]
     files = []
