@@ -9,6 +9,7 @@ import subprocess
 import sys
 import textwrap
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 from toy.harness import ROOT, TESTS_DIR, last_run
@@ -223,6 +224,17 @@ def test_a_file_added_to_an_extra_sources_dir_after_the_key_fails_the_node(impor
         g.result(node)
     assert "data/sub/b.csv changed on disk after this run made the key of data_reader" in failed.value.message
     assert not store.has(node.key)
+
+
+def test_an_extra_sources_dir_follows_a_linked_sub_dir_once_through_a_cycle(importable):
+    _tree(importable, {"linker.py": "", "assets/real/mesh.obj": "v 0 0 0\n", "data/top.txt": "x\n"})
+    (importable / "data/meshes").symlink_to(importable / "assets/real")
+    (importable / "data/loop").symlink_to(importable / "data")      # a cycle: walked once
+    stage = SimpleNamespace(name="s", module="linker", extra_sources=("data",))
+    before = SourceIndex().stage_files(stage)
+    (importable / "assets/real/mesh.obj").write_text("v 1 1 1\n")
+    after = SourceIndex().stage_files(stage)
+    assert len(before) == 3 and before != after
 
 
 def test_a_key_format_change_is_named_as_such_not_as_every_file(chain, capsys, monkeypatch):

@@ -259,11 +259,17 @@ def changed_sources(files: dict[str, str], root: Path | None = None,
 
 
 def _walk(path: Path) -> list[Path]:
-    """The files of `path` (itself if a file, none if missing), sorted; caches and dot files skipped."""
+    """The files of `path` (itself if a file, none if missing), sorted; caches and dot files skipped.
+    Linked sub-dirs are followed (their files are the data too), each real dir once (no link cycles)."""
     if path.is_file():
         return [path]
-    files = []
-    for dirpath, dirs, names in os.walk(path):
+    files, seen = [], set()
+    for dirpath, dirs, names in os.walk(path, followlinks=True):
+        real = Path(dirpath).resolve()
+        if real in seen:
+            dirs[:] = []
+            continue
+        seen.add(real)
         dirs[:] = sorted(d for d in dirs if d not in _SKIP_DIRS and not d.startswith("."))
         files += [Path(dirpath, n) for n in names if not n.startswith(".") and Path(n).suffix not in _SKIP_SUFFIXES]
     return sorted(files)
