@@ -237,6 +237,25 @@ def test_an_extra_sources_dir_follows_a_linked_sub_dir_once_through_a_cycle(impo
     assert len(before) == 3 and before != after
 
 
+def test_extra_sources_are_keyed_by_their_declared_path_so_two_checkouts_key_alike(tmp_path, monkeypatch):
+    """Links are not resolved into the key (a checkout's `assets` may link to a shared data folder),
+    and an absolute path, which would name this machine's folders, is refused."""
+    shared = tmp_path / "shared"
+    _tree(shared, {"table.csv": "same\n"})
+    keyed = []
+    for clone in ("clone1", "clone2"):
+        root = tmp_path / clone
+        _tree(root, {"st.py": "", "intree/real.csv": "r\n"})
+        (root / "assets").symlink_to(shared)
+        (root / "intree/linked.csv").symlink_to(root / "intree/real.csv")
+        monkeypatch.syspath_prepend(str(root))
+        stage = SimpleNamespace(name="s", module="st", extra_sources=("assets", "intree/linked.csv"))
+        keyed.append(SourceIndex(root).stage_files(stage))
+    assert keyed[0] == keyed[1] and set(keyed[0]) == {"st.py", "assets/table.csv", "intree/linked.csv"}
+    with pytest.raises(ValueError, match=r"extra source '/.*shared', an absolute path"):
+        SourceIndex(root).stage_files(SimpleNamespace(name="s", module="st", extra_sources=(str(shared),)))
+
+
 def test_a_key_format_change_is_named_as_such_not_as_every_file(chain, capsys, monkeypatch):
     from workflow import keys
 

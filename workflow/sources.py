@@ -225,6 +225,10 @@ class SourceIndex:
         """`{relpath: sha256}` of the stage's code identity plus its declared `extra_sources`."""
         files = {self._rel(p): self.sha256(p) for p in self.closure(stage.module).values()}
         for src in stage.extra_sources:
+            if Path(src).is_absolute():
+                raise ValueError(f"stage {stage.name!r} declares extra source {src!r}, an absolute path, which "
+                                 f"would put this machine's folders in its key; name it relative to the project "
+                                 f"root (a link under the root to the data will do)")
             if not (self.root / src).exists():
                 raise FileNotFoundError(f"stage {stage.name!r} declares extra source {src!r}, which does not "
                                         f"exist under {self.root}; fix the stage's `extra_sources`")
@@ -233,11 +237,13 @@ class SourceIndex:
 
 
 def extra_files(extra_sources: tuple[str, ...], root: Path) -> dict[str, Path]:
-    """{path in the key: file} of every file the declared extra sources name now (dirs walked)."""
+    """{path in the key: file} of every file the declared extra sources name now (dirs walked). The path
+    is the declared one, links not resolved, so a checkout whose `assets` links elsewhere keys alike."""
     out = {}
     for src in extra_sources:
-        for f in _walk(root / src):
-            out[f.resolve().relative_to(root).as_posix() if f.resolve().is_relative_to(root) else f.as_posix()] = f
+        top = root / src
+        for f in _walk(top):
+            out[(Path(src) / f.relative_to(top)).as_posix()] = f
     return out
 
 
@@ -249,7 +255,7 @@ def changed_sources(files: dict[str, str], root: Path | None = None,
     now = extra_files(extra_sources, root)
     out = []
     for rel in sorted(set(files) | set(now)):
-        p = now.get(rel) or (Path(rel) if Path(rel).is_absolute() else root / rel)
+        p = now.get(rel) or root / rel
         try:
             if rel not in files or hashlib.sha256(p.read_bytes()).hexdigest() != files[rel]:
                 out.append(rel)

@@ -27,8 +27,8 @@ class Stage:
     code_version: str = "1"
     """Bump on a behaviour change the hashed code misses (a library's behaviour the release misses)."""
     extra_sources: tuple[str, ...] | list[str] = ()
-    """Files or dirs (relative to the project root) hashed into the key besides the modules the stage
-    imports (found by workflow/sources.py): data files it reads, a module it loads by name."""
+    """Files or dirs relative to the project root (keyed by that path, links not resolved; an absolute
+    path is refused) hashed besides the modules the stage imports: data it reads, a module loaded by name."""
     gpu: bool = False
     """Executors give it a GPU where there is one."""
     packages: tuple[str, ...] | list[str] = DEFAULT_PACKAGES
