@@ -77,6 +77,18 @@ def test_walk_follows_relative_function_level_and_submodule_imports_only(importa
     assert "pkg.typing_only" not in got and "pkg.unrelated" not in got
 
 
+def test_star_import_follows_every_literal_form_of_all_and_else_every_submodule(importable):
+    _tree(importable, {
+        "ann/__init__.py": "__all__: list[str] = ['a']\n", "ann/a.py": "", "ann/b.py": "",
+        "aug/__init__.py": "__all__ = []\n__all__ += ['a']\n__all__.extend(['b'])\n__all__.append('c')\n",
+        "aug/a.py": "", "aug/b.py": "", "aug/c.py": "", "aug/d.py": "",
+        "built/__init__.py": "__all__ = [n for n in ('a',)]\n", "built/a.py": "", "built/sub/__init__.py": "",
+        "stars.py": "from ann import *\nfrom aug import *\nfrom built import *\n",
+    })
+    assert set(SourceIndex().closure("stars")) == {"stars", "ann", "ann.a", "aug", "aug.a", "aug.b", "aug.c",
+                                                   "built", "built.a", "built.sub"}
+
+
 def test_the_engine_and_third_party_modules_are_not_hashed(importable):
     _tree(importable, {"mystage.py": "import json\nimport numpy\nimport workflow.graph\nfrom workflow.stage import Stage\n"})
     assert set(SourceIndex().closure("mystage")) == {"mystage"}

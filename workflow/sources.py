@@ -80,6 +80,24 @@ class _ImportCollector(ast.NodeVisitor):
         self.found.append((node.module or "", node.level, tuple(a.name for a in node.names)))
 
 
+def _all_update(stmt: ast.stmt) -> tuple[str, ast.expr] | None:
+    """(`=`, `+=` or `append`, value) when a module-level statement sets or extends `__all__`."""
+    def is_all(t: ast.expr) -> bool:
+        return isinstance(t, ast.Name) and t.id == "__all__"
+
+    if isinstance(stmt, ast.Assign) and any(is_all(t) for t in stmt.targets):
+        return "=", stmt.value
+    if isinstance(stmt, ast.AnnAssign) and is_all(stmt.target) and stmt.value is not None:
+        return "=", stmt.value
+    if isinstance(stmt, ast.AugAssign) and is_all(stmt.target) and isinstance(stmt.op, ast.Add):
+        return "+=", stmt.value
+    call = stmt.value if isinstance(stmt, ast.Expr) else None
+    if (isinstance(call, ast.Call) and isinstance(call.func, ast.Attribute) and is_all(call.func.value)
+            and call.func.attr in ("extend", "append") and len(call.args) == 1 and not call.keywords):
+        return ("+=" if call.func.attr == "extend" else "append"), call.args[0]
+    return None
+
+
 def _parents(name: str) -> list[str]:
     """`a`, `a.b`, `a.b.c` for `a.b.c`: what importing it runs."""
     parts = name.split(".")
@@ -167,17 +185,35 @@ class SourceIndex:
         return self._imports[name]
 
     def _all(self, name: str) -> tuple[str, ...]:
-        """The names a module's literal `__all__` lists (empty when it has none or builds it)."""
+        """The names `from name import *` imports as modules: what `__all__` lists when its every update
+        reads literally (`=`, `: list[str] =`, `+=`, `.extend`, `.append`), else every submodule."""
         where = self._locate(name)
         if where is None or where[0] is None:
             return ()
-        for stmt in ast.parse(where[0].read_bytes()).body:
-            if isinstance(stmt, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__all__" for t in stmt.targets):
-                try:
-                    return tuple(str(n) for n in ast.literal_eval(stmt.value))
-                except ValueError:
-                    return ()
-        return ()
+        tree = ast.parse(where[0].read_bytes())
+        names: list = []
+        updates = 0
+        for stmt in tree.body:
+            if (update := _all_update(stmt)) is None:
+                continue
+            updates += 1
+            op, value = update
+            try:
+                listed = ast.literal_eval(value)
+                added = [listed] if op == "append" else list(listed)
+                names = added if op == "=" else names + added
+            except (ValueError, TypeError):
+                return self._submodules(where[1])
+        if updates != sum(isinstance(n, ast.Name) and n.id == "__all__" for n in ast.walk(tree)):
+            return self._submodules(where[1])  # built or read some other way: count what it could name
+        return tuple(map(str, names))
+
+    @staticmethod
+    def _submodules(dirs: list[Path]) -> tuple[str, ...]:
+        """The names of the modules and sub-packages in a package's folders."""
+        found = {e.stem if e.suffix == ".py" else e.name for d in dirs for e in d.iterdir()
+                 if (e.suffix == ".py" and e.name != "__init__.py") or (e.is_dir() and e.name not in _SKIP_DIRS)}
+        return tuple(sorted(n for n in found if n.isidentifier()))
 
     def closure(self, module: str) -> dict[str, Path]:
         """{module: file} of `module` and every project module it imports, transitively."""
