@@ -89,6 +89,36 @@ def test_star_import_follows_every_literal_form_of_all_and_else_every_submodule(
                                                    "built", "built.a", "built.sub"}
 
 
+def test_a_stage_in_a_module_run_with_python_m_is_named_and_walked_as_that_module(importable):
+    """`python -m pkg.run` runs the module as `__main__`: the stage takes its importable name, so its
+    relative imports resolve; run by path it has none, which is one line naming the fix."""
+    _tree(importable, {
+        "runpkg/__init__.py": "", "runpkg/helper.py": "K = 3\n",
+        "runpkg/run.py": """
+            from dataclasses import dataclass
+            from pathlib import Path
+            from workflow.stage import Stage
+            from workflow.sources import SourceIndex
+            from .helper import K
+            @dataclass
+            class P:
+                x: int = 1
+            def run(ctx, inputs, p):
+                return {"k": K}
+            st = Stage("s", P, run, packages=())
+            print(st.module, sorted(SourceIndex(Path(__file__).resolve().parent.parent).closure(st.module)))
+            """,
+    })
+    env = dict(os.environ, PYTHONPATH=f"{importable}{os.pathsep}{ROOT}")
+    r = subprocess.run([sys.executable, "-m", "runpkg.run"], cwd=importable, env=env, capture_output=True, text=True)
+    assert r.stdout.split("\n")[0] == "runpkg.run ['runpkg', 'runpkg.helper', 'runpkg.run']", r.stderr[-2000:]
+    (importable / "script.py").write_text((importable / "runpkg/run.py").read_text().replace(".helper", "runpkg.helper"))
+    r = subprocess.run([sys.executable, "script.py"], cwd=importable, env=env, capture_output=True, text=True)
+    assert r.stderr.splitlines()[-1] == ("ValueError: stage 's' is declared in a script run by path; declare "
+                                         "stages in an importable module (run it as `python -m package.module`, "
+                                         "or import the stage from one)")
+
+
 def test_the_engine_and_third_party_modules_are_not_hashed(importable):
     _tree(importable, {"mystage.py": "import json\nimport numpy\nimport workflow.graph\nfrom workflow.stage import Stage\n"})
     assert set(SourceIndex().closure("mystage")) == {"mystage"}

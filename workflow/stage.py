@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
@@ -35,14 +36,27 @@ class Stage:
     """Packages whose release enters the key: those the stage's result depends on (a mesh-only
     stage names trimesh, not torch, so a torch upgrade does not rebuild the dataset)."""
     module: str = field(init=False, compare=False)
-    """`run.__module__`: the module declaring the stage; workers import the stage from it."""
+    """`run.__module__` (its importable name when run as `__main__`): the module declaring the stage;
+    workers import the stage from it."""
 
     def __post_init__(self) -> None:
         if not dataclasses.is_dataclass(self.params):
             raise TypeError(f"stage {self.name!r}: params must be a dataclass type, got {self.params!r}")
         object.__setattr__(self, "extra_sources", tuple(self.extra_sources))
         object.__setattr__(self, "packages", tuple(self.packages))
-        object.__setattr__(self, "module", self.run.__module__)
+        object.__setattr__(self, "module", _module_name(self.name, self.run.__module__))
+
+
+def _module_name(stage: str, module: str) -> str:
+    """The importable name of the module declaring a stage: `python -m pkg.mod` runs it as `__main__`,
+    under which name workers cannot import it and its relative imports resolve against nothing."""
+    if module != "__main__":
+        return module
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    if spec is None or not spec.name:
+        raise ValueError(f"stage {stage!r} is declared in a script run by path; declare stages in an importable "
+                         f"module (run it as `python -m package.module`, or import the stage from one)")
+    return spec.name
 
 
 def _progress(iterable: Iterable | int | None = None, desc: str | None = None, **kw: Any):
