@@ -1,19 +1,28 @@
 """A stage's code identity: the project modules its module imports, found with `ast`, hashed by content.
 
-From the module that declares the stage (`Stage.module`), every `import` and `from ... import` is
-followed transitively, without importing anything:
+From the module that declares the stage (`Stage.module`; for a module run with `python -m`, its
+importable name), every `import` and `from ... import` is followed transitively, without importing
+anything:
 - inside functions too (they run when the function does), but not under `if TYPE_CHECKING:`
   (that never runs);
 - relative imports resolve against the importing module's package;
 - `from pkg import name` counts `pkg.name` when it is a module and only `pkg` when it is an attribute;
-  `from pkg import *` counts the submodules a literal `__all__` of `pkg` names;
+  `from pkg import *` counts the submodules `pkg`'s `__all__` names when every update of it is a
+  literal (`=`, `: list[str] =`, `+=`, `.extend`, `.append`), and every submodule of `pkg` otherwise;
 - importing `a.b.c` runs `a/__init__.py` and `a/b/__init__.py`, so those count too.
 Only project modules count: those whose file lies under the project root (outside any
 site-packages); a third-party package enters the key through its release (`Stage.packages`).
 The engine's own package (`workflow`) is neither hashed nor followed: it runs stages but computes
 none of their results, and a change to how keys are made bumps `keys.KEY_FORMAT` instead.
+A module this process has executed is hashed as the text Python executed (an audit hook records it
+at each execution; `snapshot_loaded` reads those imported before the hook, when a graph starts), so
+a key is the code that runs even if the file changes before the graph hashes it; the executor's
+disk check then fails the node rather than publish it. Any other file is hashed as it is on disk.
 A module loaded by name at run time (`importlib.import_module("...")`) is not seen: name its file
-in `Stage.extra_sources`, as for data files.
+in `Stage.extra_sources`, as for data files. Extra sources are paths relative to the root (an
+absolute one is refused: it would key this machine's folders), keyed by the declared path and the
+walked path below it, links not resolved (linked sub-dirs followed, each real dir once); the disk
+check walks them again, so a file added to a declared dir counts as a change.
 """
 
 from __future__ import annotations
