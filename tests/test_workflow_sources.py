@@ -119,6 +119,17 @@ def test_a_stage_in_a_module_run_with_python_m_is_named_and_walked_as_that_modul
                                          "or import the stage from one)")
 
 
+def test_a_package_linked_under_the_root_from_outside_is_a_project_module_keyed_where_linked(importable, tmp_path):
+    _tree(tmp_path / "shared", {"common/__init__.py": "", "common/physics.py": "G = 9.81\n"})
+    _tree(importable, {"lnk/__init__.py": "", "lnk/stage.py": "from lnk.common.physics import G\n"})
+    (importable / "lnk/common").symlink_to(tmp_path / "shared/common")
+    stage = SimpleNamespace(name="s", module="lnk.stage", extra_sources=())
+    before = SourceIndex().stage_files(stage)
+    (tmp_path / "shared/common/physics.py").write_text("G = 1.62\n")
+    assert set(before) == {"lnk/__init__.py", "lnk/stage.py", "lnk/common/__init__.py", "lnk/common/physics.py"}
+    assert SourceIndex().stage_files(stage) != before
+
+
 def test_the_engine_and_third_party_modules_are_not_hashed(importable):
     _tree(importable, {"mystage.py": "import json\nimport numpy\nimport workflow.graph\nfrom workflow.stage import Stage\n"})
     assert set(SourceIndex().closure("mystage")) == {"mystage"}

@@ -11,7 +11,8 @@ anything:
   literal (`=`, `: list[str] =`, `+=`, `.extend`, `.append`), and every submodule of `pkg` otherwise;
 - importing `a.b.c` runs `a/__init__.py` and `a/b/__init__.py`, so those count too.
 Only project modules count: those whose file lies under the project root (outside any
-site-packages); a third-party package enters the key through its release (`Stage.packages`).
+site-packages), by the path it is imported from: a link under the root to a folder outside is the
+project's, keyed by the linked path; a third-party package enters the key through its release (`Stage.packages`).
 The engine's own package (`workflow`) is neither hashed nor followed: it runs stages but computes
 none of their results, and a change to how keys are made bumps `keys.KEY_FORMAT` instead.
 A module this process has executed is hashed as the text Python executed (an audit hook records it
@@ -41,6 +42,19 @@ ENGINE = __name__.partition(".")[0]
 _SKIP_DIRS = {"__pycache__", ".git", ".pytest_cache"}
 _SKIP_SUFFIXES = {".pyc", ".pyo"}
 _THIRD_PARTY = {"site-packages", "dist-packages"}
+
+
+def project_path(path: Path, root: Path) -> Path | None:
+    """`path` relative to the (resolved) project `root`, or None for a file outside it or in site-packages.
+    The path as imported decides first, so a link under the root to a folder outside is the project's
+    and keyed where it is linked; the resolved path second, for a root reached through a link."""
+    for p in (Path(os.path.abspath(path)), path.resolve()):
+        if p.is_relative_to(root):
+            rel = p.relative_to(root)
+            return None if _THIRD_PARTY & set(rel.parts) else rel
+    return None
+
+
 _EXECUTED: dict[Path, str] = {}
 """{file: sha256} of each project module's text when this process last executed it (`_record_exec`)."""
 
@@ -54,9 +68,8 @@ def _record_exec(event: str, args: tuple) -> None:
         file = getattr(args[0], "co_filename", "")
         if not file.endswith(".py"):
             return
-        path, root = Path(file).resolve(), PROJECT_ROOT.resolve()
-        if path.is_relative_to(root) and not _THIRD_PARTY & set(path.relative_to(root).parts):
-            _EXECUTED[path] = hashlib.sha256(path.read_bytes()).hexdigest()
+        if project_path(Path(file), PROJECT_ROOT.resolve()) is not None:
+            _EXECUTED[Path(file).resolve()] = hashlib.sha256(Path(file).read_bytes()).hexdigest()
     except Exception:  # an audit hook must never fail the code it watches
         pass
 
@@ -164,9 +177,7 @@ class SourceIndex:
 
     def _is_project(self, where: tuple[Path | None, list[Path]]) -> bool:
         paths = [where[0]] if where[0] is not None else where[1]
-        return bool(paths) and all(p.resolve().is_relative_to(self.root)
-                                   and not _THIRD_PARTY & set(p.resolve().relative_to(self.root).parts)
-                                   for p in paths)
+        return bool(paths) and all(project_path(p, self.root) is not None for p in paths)
 
     # ---- following imports
     def imports(self, name: str) -> list[str]:
@@ -247,7 +258,7 @@ class SourceIndex:
 
     # ---- hashing
     def _rel(self, path: Path) -> str:
-        return path.resolve().relative_to(self.root).as_posix()
+        return project_path(path, self.root).as_posix()
 
     def sha256(self, path: Path) -> str:
         """The text this process executed for a module it imported, else the file as first read."""
