@@ -20,9 +20,10 @@ from typing import Any
 
 from artifacts.manifest import canonical_json, components_key, sha256_text
 
-KEY_FORMAT = 2
+KEY_FORMAT = 3
 """Version of what a key covers and how: bumped whenever the hashing changes, which changes every key
-once. 1: hand-listed `Stage.sources`; 2: the modules a stage imports, found by workflow/sources.py."""
+once. 1: hand-listed `Stage.sources`; 2: the modules a stage imports, found by workflow/sources.py;
+3: the text a module executed, every `__all__` form, extra sources by declared path, linked folders."""
 DEFAULT_PACKAGES = ("torch", "warp-lang", "newton", "mujoco-warp")
 """Packages whose release enters a stage's key unless the stage names its own."""
 PHYSICS_PACKAGES = ("warp-lang", "newton", "mujoco-warp")
