@@ -2,7 +2,10 @@
 
 Kept: the last N run records (N >= 1), the runs carrying a kept tag, and runs still alive. Every
 key a kept run names, and everything in those keys' lineage, survives; so does any key being
-computed (its lock is held: it is probed again at the moment of deletion). Staging dirs in `tmp/`
+computed (its lock is held). Each key is deleted holding its lock, after the live runs' records
+are read again: a run that started after the plan names its keys before its hits open them under
+the same lock, so gc either sees the run's record and keeps the key, or the run finds it gone and
+recomputes it. Staging dirs in `tmp/`
 older than `tmp_age_s` are removed too, unless the key they stage is locked. Run records are never
 deleted: they are small and explain later cache misses.
 
@@ -16,9 +19,10 @@ from __future__ import annotations
 import shutil
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from artifacts.lineage import ancestors
-from artifacts.runs import read_runs, run_is_live
+from artifacts.runs import read_run, read_runs, record_paths, run_is_live
 from artifacts.store import KEY, CorruptArtifactError, Store, StoreError, staging_key
 
 
@@ -57,7 +61,7 @@ def plan_gc(store: Store, keep_last: int | None = None, keep_tags: list[str] | t
     kept = runs[-keep_last:] if keep_last else []
     kept += [r for r in runs if set(r.get("tags", [])) & set(keep_tags) or run_is_live(r, store.runs_dir)]
     plan = GcPlan(kept_runs=sorted({r["run_id"] for r in kept}))
-    named = {n["key"] for r in kept for n in r["nodes"].values() if KEY.fullmatch(n.get("key", ""))}
+    named = _named_keys(kept)
     try:
         plan.kept_keys = ancestors(store, named)
     except CorruptArtifactError as e:
@@ -76,9 +80,11 @@ def plan_gc(store: Store, keep_last: int | None = None, keep_tags: list[str] | t
 
 
 def apply_gc(store: Store, plan: GcPlan) -> list[str]:
-    """Delete what the plan names; each key's lock is taken for its deletion, so a key a run
-    started on since the plan was made is kept. Returns the keys kept for that reason."""
-    busy = [k for k in plan.delete_keys if not store.delete(k)]
+    """Delete what the plan names, each key holding its lock and only if no run live now names it
+    (or its lineage): a key a run computes, or uses since the plan was made, is kept. Returns the
+    keys kept for that reason."""
+    live = _LiveRuns(store, plan.kept_keys)
+    busy = [k for k in plan.delete_keys if not _delete_unneeded(store, k, live)]
     for k in plan.delete_scratch:
         if not _remove_locked(store, k, store.scratch_dir(k)):
             busy.append(k)
@@ -88,6 +94,51 @@ def apply_gc(store: Store, plan: GcPlan) -> list[str]:
         else:
             _remove(store.tmp_dir / name)
     return busy
+
+
+def _named_keys(runs: list[dict]) -> set[str]:
+    """The keys the nodes of run records name."""
+    return {n["key"] for r in runs for n in r["nodes"].values() if KEY.fullmatch(n.get("key", ""))}
+
+
+class _LiveRuns:
+    """The keys gc must keep, read again from the run records at each deletion: the plan's, plus
+    what the runs live now name and their lineage. A record once found not live is not read again
+    (its run is over), so each deletion reads only the records of live runs."""
+
+    def __init__(self, store: Store, kept: set[str]):
+        self.store = store
+        self.kept = set(kept)
+        self.over: set[Path] = set()
+
+    def needed(self) -> set[str] | None:
+        """The keys to keep now; None when a record that may be a live run's does not read."""
+        live = []
+        for p in record_paths(self.store.runs_dir):
+            if p in self.over:
+                continue
+            record, _problem = read_run(p)
+            if record is None:
+                return None
+            if run_is_live(record, self.store.runs_dir):
+                live.append(record)
+            else:
+                self.over.add(p)
+        if new := _named_keys(live) - self.kept:
+            try:
+                self.kept |= ancestors(self.store, new)
+            except CorruptArtifactError:
+                self.kept |= new  # a manifest that cannot be trusted names no inputs; the run fails on it
+        return self.kept
+
+
+def _delete_unneeded(store: Store, key: str, live: _LiveRuns) -> bool:
+    """Delete `key` holding its lock unless a stage holds it or a live run needs it (False: kept)."""
+    with store.lock(key, blocking=False) as got:
+        if not got or (needed := live.needed()) is None or key in needed:
+            return False
+        store.remove_locked(key)
+        return True
 
 
 def _remove(p) -> None:

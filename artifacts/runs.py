@@ -93,20 +93,31 @@ def record_problems(record: Any) -> list[str]:
     return problems
 
 
+def record_paths(runs_dir: Path) -> list[Path]:
+    """The run record files under `runs_dir`, sorted (none when it is absent)."""
+    return sorted(Path(runs_dir).glob("*.json")) if Path(runs_dir).is_dir() else []
+
+
+def read_run(path: Path) -> tuple[dict | None, str | None]:
+    """One run record, or None and a line naming the file and why it cannot be used (unreadable,
+    truncated, wrong types)."""
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        return None, f"run record {path} does not read ({type(e).__name__}: {e})"
+    if problems := record_problems(record):
+        return None, f"run record {path} is malformed: " + "; ".join(problems)
+    return record, None
+
+
 def read_runs(runs_dir: Path) -> tuple[list[dict], list[str]]:
-    """Every usable run record (oldest first), and one line per record that cannot be used
-    (unreadable, truncated, wrong types), naming its file."""
+    """Every usable run record (oldest first), and one line per record that cannot be used."""
     out, bad = [], []
-    if Path(runs_dir).is_dir():
-        for p in sorted(Path(runs_dir).glob("*.json")):
-            try:
-                record = json.loads(p.read_text())
-            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-                bad.append(f"run record {p} does not read ({type(e).__name__}: {e})")
-                continue
-            if problems := record_problems(record):
-                bad.append(f"run record {p} is malformed: " + "; ".join(problems))
-                continue
+    for p in record_paths(runs_dir):
+        record, problem = read_run(p)
+        if record is None:
+            bad.append(problem)
+        else:
             out.append(record)
     return sorted(out, key=lambda r: (r.get("started_unix", 0), r["run_id"])), bad
 

@@ -6,7 +6,7 @@ Layout under the root (`--store DIR`, else `$DEXFORGE_STORE`, else `./.dexforge`
     objects/<key[:2]>/<key>/   published artifacts; `manifest.json` is written last
     tmp/<key>.<uuid>/          publish staging of a key; only garbage after a crash (`workflow gc`)
     scratch/<key>/             checkpoints and live metrics of a stage being computed
-    locks/<key>.lock           fcntl lock, held only while a key is computed, published or deleted
+    locks/<key>.lock           fcntl lock, held while a key is computed, published, deleted or opened as a hit
     locks/run-<run_id>.lock    held while that `workflow run` lives
     runs/<run_id>.json         one record per `workflow run`
 
@@ -411,19 +411,22 @@ class Store:
         return dest
 
     def delete(self, key: str) -> bool:
-        """Remove an object unless its key is locked (being computed or published): first renamed
-        into tmp/ (atomic), then deleted. False when it was locked and so kept."""
+        """Remove an object unless its key is locked (being computed, published or opened as a
+        hit). False when it was locked and so kept."""
         with self.lock(key, blocking=False) as got:
-            if not got:
-                return False
-            d = self.object_dir(key)
-            if d.exists():
-                trash = self.tmp_dir / f"{key}.{uuid.uuid4().hex}.deleted"
-                trash.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(d, trash)
-                shutil.rmtree(trash, ignore_errors=True)
-            self._verified.discard(key)
-            return True
+            if got:
+                self.remove_locked(key)
+            return got
+
+    def remove_locked(self, key: str) -> None:
+        """Remove an object whose lock the caller holds: first renamed into tmp/ (atomic), then deleted."""
+        d = self.object_dir(key)
+        if d.exists():
+            trash = self.tmp_dir / f"{key}.{uuid.uuid4().hex}.deleted"
+            trash.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(d, trash)
+            shutil.rmtree(trash, ignore_errors=True)
+        self._verified.discard(key)
 
 
 def lock_held(path: Path) -> bool:

@@ -26,8 +26,11 @@ import trimesh
 from toy.harness import env, executions, last_run, node_keys, popen, write_config
 
 from artifacts.checkpoint import Checkpointer
+from artifacts.gc import apply_gc, plan_gc
+from artifacts.runs import RunRecord
 from artifacts.store import Store
 from workflow.cli import main
+from workflow.graph import Graph
 
 VISER_IMAGE = re.compile(r"\!\[([^]]*)\]\(([^]]*)\)")
 """The pattern viser inlines as an image read from the server's disk."""
@@ -177,6 +180,43 @@ def test_gc_keeps_the_staging_dir_of_a_running_stage(toy):
     assert proc.returncode == 0, err
     train = last_run(toy.store)["nodes"]["train"]
     assert train["state"] == "computed" and Store(toy.store).verify(train["key"]) == []
+
+
+def test_gc_keeps_what_a_run_started_after_its_plan_names(toy):
+    """A run that starts between gc's plan and its deletions and names a key the plan would delete
+    (its record names a node's key before the hit opens it): gc keeps that key, deletes the rest."""
+    assert toy.wf("run", str(toy.other)) == 0
+    assert toy.wf("run", str(toy.cfg)) == 0
+    store = Store(toy.store)
+    plan = plan_gc(store, keep_last=1)
+    used = node_keys(toy.other, toy.store)["power[0]"]
+    assert used in plan.delete_keys and len(plan.delete_keys) > 1
+    late = RunRecord(store.runs_dir, "late")   # live: it holds its run lock
+    late.set_node("power[0]", key=used)
+    try:
+        assert apply_gc(store, plan) == [used]
+    finally:
+        late.finish("complete")
+    assert [k for k in plan.delete_keys if store.has(k)] == [used] and store.verify(used) == []
+
+
+def test_a_hit_deleted_after_the_cache_was_asked_is_recomputed(toy, monkeypatch):
+    """gc deleting a key between a run's cache check and its hit (gc read the records before the
+    run named the key): the hit, opened under the key's lock, finds it gone and recomputes it."""
+    assert toy.wf("run", str(toy.cfg)) == 0
+    merge = node_keys(toy.cfg, toy.store)["merge"]
+    cached = Graph._cached
+
+    def cached_then_deleted(self, n):
+        hit = cached(self, n)
+        if n.key == merge:
+            assert Store(toy.store).delete(merge)
+        return hit
+
+    monkeypatch.setattr(Graph, "_cached", cached_then_deleted)
+    assert toy.wf("run", str(toy.cfg)) == 0
+    assert [w for label, _k, w in executions(toy.log) if label == "merge"] == ["run", "run"]
+    assert last_run(toy.store)["nodes"]["merge"]["state"] == "computed" and Store(toy.store).verify(merge) == []
 
 
 def test_a_killed_run_is_listed_as_interrupted(toy, capsys):

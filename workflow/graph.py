@@ -16,10 +16,11 @@ expansion stops (`Pending`) and the rest is reported as pending.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import fnmatch
 from concurrent.futures import FIRST_COMPLETED, Future, wait
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Iterator
 
 from artifacts.runs import RunRecord, load_runs
 from artifacts.store import CorruptArtifactError, ReadOnlyStoreError, Store
@@ -186,7 +187,10 @@ class Graph:
         its files verified now, never recomputed (no params or code of this graph derive its key)."""
         if label in self._by_name:
             raise ValueError(f"node {label!r} is declared twice; a label must be unique")
-        art = self.store.open(key)  # StoreError if absent, CorruptArtifactError if its files fail
+        if self.record is not None:
+            self.record.set_node(label, label=label, key=key, state="pending")
+        with self._hit_lock(key, blocking=True):
+            art = self.store.open(key)  # StoreError if absent, CorruptArtifactError if its files fail
         m = art.manifest
         stage = Stage(str(m["stage"]), StoredParams, _never_run)
         node = Node(label, stage, StoredParams(), None, {}, key, {}, {}, state="hit", summary=art.summary)
@@ -264,8 +268,7 @@ class Graph:
                         continue
                     submitted.add(id(n))
                     progressed = True
-                    if self._cached(n):
-                        self._hit(n)
+                    if self._cached(n) and self._hit(n):
                         continue
                     if self.read_only:
                         raise ReadOnlyStoreError(
@@ -304,15 +307,33 @@ class Graph:
             if t.state != "hit":
                 raise Pending(t)
 
-    def _hit(self, n: Node) -> None:
-        try:
-            n.summary = self.store.open(n.key).summary  # verifies checksums
-        except CorruptArtifactError as e:
-            self._line("CORRUPT", n)
-            raise CorruptArtifactError(n.key, e.problems, label=n.name) from None
+    @contextlib.contextmanager
+    def _hit_lock(self, key: str, blocking: bool) -> Iterator[bool]:
+        """Hold `key`'s lock while a hit is opened (False: busy, not held). The run record names
+        the key already, and gc deletes holding the lock after reading the live runs' records, so
+        gc either keeps the key or deletes it before the hit looks. A graph that records no run
+        (status, an unwritable store) takes no lock: gc could not know of it anyway."""
+        if self.record is None:
+            yield True
+            return
+        with self.store.lock(key, blocking=blocking) as got:
+            yield got
+
+    def _hit(self, n: Node) -> bool:
+        """Use the published artifact of `n`; False when its lock is busy or it is gone (deleted
+        since the cache was asked): the executor then waits for the lock and computes or reuses it."""
+        with self._hit_lock(n.key, blocking=False) as got:
+            if not got or not self.store.has(n.key):
+                return False
+            try:
+                n.summary = self.store.open(n.key).summary  # verifies checksums
+            except CorruptArtifactError as e:
+                self._line("CORRUPT", n)
+                raise CorruptArtifactError(n.key, e.problems, label=n.name) from None
         n.state = "hit"
         self._line("hit", n)
         self._record(n, state="hit", reason=None, duration_s=0.0)
+        return True
 
     def _submit(self, n: Node) -> Future:
         reason = self._reason(n)

@@ -50,7 +50,7 @@ def _gc(args) -> int:
         print(f"  {verb} {k[:12]} {_label(store, k)}")
     if not args.dry_run:
         for k in apply_gc(store, plan):
-            print(f"  kept {k[:12]}: a stage started computing it meanwhile")
+            print(f"  kept {k[:12]}: a run started computing or using it meanwhile")
     return 0
 
 
