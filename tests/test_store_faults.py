@@ -219,6 +219,44 @@ def test_a_hit_deleted_after_the_cache_was_asked_is_recomputed(toy, monkeypatch)
     assert last_run(toy.store)["nodes"]["merge"]["state"] == "computed" and Store(toy.store).verify(merge) == []
 
 
+def _republish(store: Store, key: str) -> None:
+    """Publish `key` again, as a `--force` rerun does (waiting for its lock), with one more file."""
+    m = store.manifest(key)
+    staging = store.new_staging(key)
+    shutil.copytree(store.object_dir(key), staging, dirs_exist_ok=True)
+    (staging / "manifest.json").unlink()
+    (staging / "rerun.txt").write_text("written by the rerun")
+    with store.lock(key):
+        store.publish(key, staging, {k: v for k, v in m.items() if k not in ("key", "files", "status", "digest")})
+
+
+def test_verify_delete_keeps_an_artifact_republished_while_it_was_checked(toy, capsys, monkeypatch):
+    """A rerun republishing a key while `verify --delete` hashes its files (old manifest, new files):
+    verify checks holding the key's lock, so the rerun waits, nothing is called corrupt, and the
+    sound republished artifact stays."""
+    import threading
+
+    import artifacts.store as store_module
+
+    assert toy.wf("run", str(toy.cfg)) == 0
+    key = node_keys(toy.cfg, toy.store)["merge"]
+    sha256_file, reruns = store_module.sha256_file, []
+
+    def hash_during_a_rerun(path, *a):
+        if key in str(path) and not reruns:
+            reruns.append(threading.Thread(target=_republish, args=(Store(toy.store), key)))
+            reruns[0].start()
+            reruns[0].join(timeout=1.0)       # published now, unless verify holds the lock
+        return sha256_file(path, *a)
+
+    monkeypatch.setattr(store_module, "sha256_file", hash_during_a_rerun)
+    capsys.readouterr()
+    assert toy.wf("verify", "--delete") == 0, capsys.readouterr().out
+    reruns[0].join(timeout=30)
+    store = Store(toy.store)
+    assert store.verify(key) == [] and "rerun.txt" in store.manifest(key)["files"]
+
+
 def test_a_killed_run_is_listed_as_interrupted(toy, capsys):
     """`ls --runs` shows a SIGKILLed run as interrupted (its run lock is free), not running."""
     cfg = write_config(toy.tmp / "slow.toml", max_iterations=1, train={"steps": 100, "sleep_s": 0.05})

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 from artifacts.store import add_store_arg
 
 
@@ -63,13 +65,17 @@ def _verify(args) -> int:
     corrupt = total = 0
     for key in store.keys():
         total += 1
-        if problems := store.verify(key):
-            corrupt += 1
-            print(f"corrupt {key} ({_label(store, key)}): " + "; ".join(problems))
-            if args.delete:
-                done = store.delete(key)
-                print(f"  deleted {key[:12]}; the next `workflow run` recomputes it" if done else
-                      f"  kept {key[:12]}: a stage is computing it now")
+        # --delete checks each key holding its lock, so what it deletes is what it found corrupt,
+        # never a sound artifact a rerun republished meanwhile
+        with (store.lock(key, blocking=False) if args.delete else contextlib.nullcontext(False)) as held:
+            if problems := store.verify(key):
+                corrupt += 1
+                print(f"corrupt {key} ({_label(store, key)}): " + "; ".join(problems))
+                if held:
+                    store.remove_locked(key)
+                    print(f"  deleted {key[:12]}; the next `workflow run` recomputes it")
+                elif args.delete:
+                    print(f"  kept {key[:12]}: a run is computing or using it now")
     checkpoints = 0
     if store.scratch_root.is_dir():
         for d in sorted(store.scratch_root.iterdir()):
