@@ -18,11 +18,13 @@ class PackReport:
     left_out: list[tuple[str, str, int]] = field(default_factory=list)
     """(key, label, bytes) of the artifacts over the size limit."""
     corrupt: list[CorruptArtifactError] = field(default_factory=list)
-    """The artifacts whose manifest does not read as one (left out: recomputed where unpacked)."""
+    """The artifacts that fail `Store.verify` (manifest or payload; left out: recomputed where
+    unpacked, never unpacked over a sound copy there)."""
 
 
 def pack_store(store: Store, out: Path, max_artifact_bytes: int) -> PackReport:
-    """Write `out` (.tgz, paths relative to the store root: unpack with `tar -xzf OUT -C STORE`)."""
+    """Write `out` (.tgz, paths relative to the store root: unpack with `tar -xzf OUT -C STORE`).
+    Each artifact is verified and added holding its lock (so pack waits for a rerun publishing it)."""
     report = PackReport()
     out.parent.mkdir(parents=True, exist_ok=True)
     with tarfile.open(out, "w:gz") as tar:
@@ -30,17 +32,24 @@ def pack_store(store: Store, out: Path, max_artifact_bytes: int) -> PackReport:
             if sub.is_dir():
                 tar.add(sub, arcname=sub.name)
         for key in store.keys():
-            if not store.has(key):
-                continue                  # an unfinished publish: nothing to resume from
-            try:
-                label, size = store.manifest(key).get("label", "?"), store.payload_bytes(key)
-            except CorruptArtifactError as e:
-                report.corrupt.append(e)
-                continue
-            if size > max_artifact_bytes:
-                report.left_out.append((key, label, size))
-                continue
-            d = store.object_dir(key)
-            tar.add(d, arcname=str(d.relative_to(store.root)))
-            report.packed.append(key)
+            if store.has(key):            # else an unfinished publish: nothing to resume from
+                with store.lock(key):
+                    _add_artifact(store, key, tar, max_artifact_bytes, report)
     return report
+
+
+def _add_artifact(store: Store, key: str, tar: tarfile.TarFile, max_artifact_bytes: int,
+                  report: PackReport) -> None:
+    """Add one artifact (its lock held) unless it is gone, fails its checks, or is over the size."""
+    if not store.has(key):
+        return
+    if problems := store.verify(key):
+        report.corrupt.append(CorruptArtifactError(key, problems))
+        return
+    label, size = store.manifest(key).get("label", "?"), store.payload_bytes(key)
+    if size > max_artifact_bytes:
+        report.left_out.append((key, label, size))
+        return
+    d = store.object_dir(key)
+    tar.add(d, arcname=str(d.relative_to(store.root)))
+    report.packed.append(key)

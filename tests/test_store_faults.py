@@ -355,6 +355,25 @@ def test_a_malformed_manifest_gives_one_line_everywhere(toy, capsys):
     assert "Traceback" not in err and "malformed" in err and "--force merge" in err
 
 
+def test_pack_leaves_out_an_artifact_whose_payload_fails_its_checksum(toy, capsys):
+    """A flipped payload byte: `pack` names the artifact and leaves it out, so unpacking the pack
+    over a store holding a sound copy of that key keeps the sound copy."""
+    assert toy.wf("run", str(toy.cfg)) == 0
+    key = node_keys(toy.cfg, toy.store)["power[1]"]
+    shutil.copytree(toy.store, toy.tmp / "elsewhere")
+    payload = Store(toy.store).object_dir(key) / "values.json"
+    data = bytearray(payload.read_bytes())
+    data[1] ^= 1
+    payload.write_bytes(bytes(data))
+    capsys.readouterr()
+    assert toy.wf("pack", str(toy.tmp / "resume.tgz")) == 0
+    assert f"left out {key[:12]}: file values.json fails its sha256 check" in capsys.readouterr().out
+    with tarfile.open(toy.tmp / "resume.tgz") as tar:
+        assert not [n for n in tar.getnames() if key in n]
+        tar.extractall(toy.tmp / "elsewhere", filter="tar")
+    assert Store(toy.tmp / "elsewhere").verify(key) == []
+
+
 def test_status_names_a_corrupt_hit_and_counts_it_a_miss(toy, capsys):
     """`status` calls a hit whose payload fails its checksum `corrupt`, naming the file, and does
     not expand past it as if it were cached."""
