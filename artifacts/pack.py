@@ -4,6 +4,7 @@ than to carry; the receiving `workflow run` recomputes what is missing and reuse
 
 from __future__ import annotations
 
+import contextlib
 import tarfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,8 +25,10 @@ class PackReport:
 
 def pack_store(store: Store, out: Path, max_artifact_bytes: int) -> PackReport:
     """Write `out` (.tgz, paths relative to the store root: unpack with `tar -xzf OUT -C STORE`).
-    Each artifact is verified and added holding its lock (so pack waits for a rerun publishing it)."""
+    Each artifact is verified and added holding its lock (so pack waits for a rerun publishing it),
+    unless the store cannot be written: then no one here can publish or delete, and it takes none."""
     report = PackReport()
+    writable = store.write_problem() is None
     out.parent.mkdir(parents=True, exist_ok=True)
     with tarfile.open(out, "w:gz") as tar:
         for sub in (store.runs_dir, store.scratch_root):
@@ -33,7 +36,7 @@ def pack_store(store: Store, out: Path, max_artifact_bytes: int) -> PackReport:
                 tar.add(sub, arcname=sub.name)
         for key in store.keys():
             if store.has(key):            # else an unfinished publish: nothing to resume from
-                with store.lock(key):
+                with store.lock(key) if writable else contextlib.nullcontext():
                     _add_artifact(store, key, tar, max_artifact_bytes, report)
     return report
 

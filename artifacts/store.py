@@ -254,6 +254,25 @@ class Store:
         except OSError as e:
             raise ReadOnlyStoreError(f"store {self.root} cannot be written ({e.strerror}: {e.filename})") from None
 
+    def write_problem(self) -> str | None:
+        """Why the store cannot be written (the OS's reason, e.g. `Read-only file system`), probed
+        where deleting writes (locks/, tmp/, objects/); None when it can."""
+        try:
+            for name in ("locks", "tmp", "objects"):
+                (self.root / name).mkdir(exist_ok=True)
+                probe = self.root / name / f".write-probe.{os.getpid()}"
+                probe.touch()
+                probe.unlink()
+        except OSError as e:
+            return e.strerror
+        return None
+
+    def require_writable(self, commands: str) -> None:
+        """ReadOnlyStoreError (one line naming the store, the reason and `commands`, which need to
+        write) unless the store can be written: checked before anything is deleted."""
+        if why := self.write_problem():
+            raise ReadOnlyStoreError(f"store {self.root} cannot be written ({why}); {commands} need a writable store")
+
     # ---- queries
     def has(self, key: str) -> bool:
         """True when the key is published with a complete manifest (checksums not checked)."""

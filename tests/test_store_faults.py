@@ -428,6 +428,30 @@ def test_a_read_only_store_serves_its_hits_and_names_a_miss(toy):
     assert len(list((toy.store / "runs").glob("*.json"))) == n_records and len(executions(toy.log)) == n_exec
 
 
+def test_gc_and_verify_delete_on_a_read_only_store_are_one_line(toy):
+    """gc and `verify --delete` on a store that cannot be written: one line naming the store and
+    why, before anything is deleted; what only reads (gc --dry-run, verify, pack) still works."""
+    assert main(["run", str(toy.cfg), "--store", str(toy.store)]) == 0
+    before = _files(toy.store)
+    prefix = _read_only_prefix(toy.store)
+    try:
+        wf = lambda *a: subprocess.run([*prefix, sys.executable, "-m", "workflow.cli", *a, "--store", str(toy.store)],
+                                       env=env(toy.log), text=True, capture_output=True, timeout=120)
+        for cmd in (["gc", "--keep-last", "1"], ["verify", "--delete"]):
+            r = wf(*cmd)
+            assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+            assert r.stderr.startswith(f"error: store {toy.store} cannot be written (") and \
+                "gc and verify --delete need a writable store" in r.stderr
+        for cmd in (["gc", "--keep-last", "1", "--dry-run"], ["verify"], ["pack", str(toy.tmp / "resume.tgz")]):
+            r = wf(*cmd)
+            assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    finally:
+        for d in [toy.store, *toy.store.rglob("*")]:
+            if d.is_dir():
+                d.chmod(0o755)
+    assert _files(toy.store) == before
+
+
 @pytest.mark.parametrize("where", ["locks", "runs", "tmp", "scratch", "shard"])
 def test_a_file_where_the_store_keeps_a_directory_is_named_before_any_stage_runs(toy, capsys, where):
     """A file in place of locks/, runs/, tmp/, scratch/ or a shard dir objects/<xx>/: one line

@@ -44,6 +44,8 @@ def _gc(args) -> int:
         return 2
     store = Store(args.store)
     plan = plan_gc(store, args.keep_last, args.keep_tag, args.tmp_age)  # GcRefused: one line, rc 2
+    if not args.dry_run:
+        store.require_writable("gc and verify --delete")
     verb = "would delete" if args.dry_run else "deleting"
     print(f"keeping {len(plan.kept_keys & set(store.keys()))} artifacts referenced by "
           f"{len(plan.kept_runs)} runs; {verb} {len(plan.delete_keys)} artifacts, "
@@ -62,6 +64,8 @@ def _verify(args) -> int:
 
     store = Store(args.store)
     store.require()  # a path with no store is an error, not "0 artifacts checked"
+    if args.delete:
+        store.require_writable("gc and verify --delete")
     corrupt = total = 0
     for key in store.keys():
         total += 1
