@@ -8,6 +8,7 @@ and its `digest` (the sha256 of everything else it holds) catches an edit anywhe
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import itertools
 import json
@@ -152,13 +153,19 @@ def hash_files(root: Path) -> dict[str, str]:
 
 
 def write_json_durable(path: Path, obj: Any) -> None:
-    """Write JSON to `path` via a temp file, fsync, and rename: readers never see half a file."""
+    """Write JSON to `path` via a temp file, fsync, and rename: readers never see half a file. A
+    failed write (a full disk) removes the temp file and names `path` in the OSError."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=1, sort_keys=True)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w") as f:
+            json.dump(obj, f, indent=1, sort_keys=True)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as e:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise OSError(e.errno, e.strerror, e.filename or str(path)) from None
 
 
 def read_manifest(obj_dir: Path) -> dict | None:

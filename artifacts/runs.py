@@ -67,11 +67,14 @@ class RunRecord:
         self.save()
 
     def finish(self, status: str, error: str | None = None) -> None:
+        """Record the final status and release the run lock (also when the record cannot be saved)."""
         self.data.update(status=status, finished=now_iso(), error=error)
-        self.save()
-        if self._lock_fd is not None:
-            os.close(self._lock_fd)  # releases the lock
-            self._lock_fd = None
+        try:
+            self.save()
+        finally:
+            if self._lock_fd is not None:
+                os.close(self._lock_fd)  # releases the lock
+                self._lock_fd = None
 
 
 def record_problems(record: Any) -> list[str]:

@@ -452,6 +452,40 @@ def test_gc_and_verify_delete_on_a_read_only_store_are_one_line(toy):
     assert _files(toy.store) == before
 
 
+def test_a_store_filling_up_during_a_run_is_one_line_and_leaves_only_gc_garbage(toy, capsys, monkeypatch):
+    """The disk fills up once a stage has started (every fsync fails with ENOSPC, the run record's
+    too): one `error:` line naming the store, no temp file beside the record, no object dir; what
+    tmp/ keeps is staging gc removes, and once there is room the run completes."""
+    import errno
+
+    from artifacts.store import staging_key
+
+    assert toy.wf("run", str(toy.cfg)) == 0
+    full, fsync, new_staging = [False], os.fsync, Store.new_staging
+
+    def fsync_unless_full(fd):
+        if full[0]:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        fsync(fd)
+
+    def staging_then_full(self, key):
+        full[0] = True
+        return new_staging(self, key)
+
+    monkeypatch.setattr(os, "fsync", fsync_unless_full)
+    monkeypatch.setattr(Store, "new_staging", staging_then_full)
+    capsys.readouterr()
+    assert toy.wf("run", str(toy.other)) == 1
+    _one_error(capsys, f"store {toy.store}: No space left on device", "free space")
+    full[0] = False
+    monkeypatch.setattr(Store, "new_staging", new_staging)
+    assert not list((toy.store / "runs").glob(".*")) and all(staging_key(d.name) for d in (toy.store / "tmp").iterdir())
+    keys = node_keys(toy.other, toy.store)
+    assert not Store(toy.store).object_dir(keys["power[0]"]).exists()
+    assert toy.wf("gc", "--keep-last", "2", "--tmp-age", "0") == 0 and not list((toy.store / "tmp").iterdir())
+    assert toy.wf("run", str(toy.other)) == 0 and toy.wf("verify") == 0
+
+
 @pytest.mark.parametrize("where", ["locks", "runs", "tmp", "scratch", "shard"])
 def test_a_file_where_the_store_keeps_a_directory_is_named_before_any_stage_runs(toy, capsys, where):
     """A file in place of locks/, runs/, tmp/, scratch/ or a shard dir objects/<xx>/: one line

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import sys
 from typing import Callable, Iterable
 
@@ -68,11 +69,13 @@ def run_config(loaded: LoadedConfig, store: Store, *, executor: str = "serial", 
                status_only: bool = False, force: Iterable[str] = (), from_: Iterable[str] = (),
                until: Iterable[str] = (), tags: Iterable[str] = (), argv: list[str] | None = None,
                out: Callable[[str], None] | None = None) -> int:
-    """Build and resolve the pipeline; returns the exit code (0 ok, 1 a stage failed).
+    """Build and resolve the pipeline; returns the exit code (0 ok, 1 a stage failed or the store
+    filled up).
 
     Status mode (`status_only`) runs nothing and writes no run record. Before anything runs, the
     store's layout is made or checked (a StoreError names the path and the fix). A store that
-    cannot be written still serves its hits: the run goes on unrecorded, and a miss fails it.
+    cannot be written still serves its hits: the run goes on unrecorded, and a miss fails it. A
+    full store is one line: what was published stays, and a staging dir left in tmp/ is gc's.
     """
     out = out or (lambda s: print(s, flush=True))
     read_only = False
@@ -83,30 +86,45 @@ def run_config(loaded: LoadedConfig, store: Store, *, executor: str = "serial", 
             read_only = True
             out(f"  warning: {e}: cached results are read, nothing can be computed, and this run is not "
                 f"recorded (gc will not know it used them)")
-    record = None if status_only or read_only else RunRecord(store.runs_dir, loaded.name, list(tags), argv)
-    mode = "status" if status_only else f"run {record.run_id}" if record else "run (unrecorded)"
-    out(f"{mode}: config {loaded.name} (pipeline {loaded.pipeline}), store {store.root}")
+    record = None
     ex = SerialExecutor() if status_only or read_only else make_executor(executor, jobs)
-    g = Graph(store, ex, status_only=status_only, force=force, from_=from_, until=until, record=record, out=out,
-              read_only=read_only)
     try:
+        record = None if status_only or read_only else RunRecord(store.runs_dir, loaded.name, list(tags), argv)
+        mode = "status" if status_only else f"run {record.run_id}" if record else "run (unrecorded)"
+        out(f"{mode}: config {loaded.name} (pipeline {loaded.pipeline}), store {store.root}")
+        g = Graph(store, ex, status_only=status_only, force=force, from_=from_, until=until, record=record,
+                  out=out, read_only=read_only)
         try:
             _build(loaded, g, out)
         except Pending as p:
             g.flush()
             out(f"  expansion stops at {p.node.name}: its result is not cached, so the nodes "
                 f"that depend on it are not known yet (pending)")
+        _report(loaded, store, g, record, out)
     except (StageFailed, CorruptArtifactError, ReadOnlyStoreError) as e:
-        if record:
-            record.finish("failed", error=str(e))
+        _finish_record(record, "failed", str(e))
         print(f"error: {e}", file=sys.stderr, flush=True)
         return 1
     except BaseException as e:
-        if record:
-            record.finish("interrupted" if isinstance(e, KeyboardInterrupt) else "failed", error=repr(e))
+        _finish_record(record, "interrupted" if isinstance(e, KeyboardInterrupt) else "failed", repr(e))
+        if isinstance(e, OSError) and e.errno in STORE_FULL:
+            print(f"error: store {store.root}: {e.strerror} ({e.filename or store.root}); free space "
+                  f"(`workflow gc`) and run again: what was published is reused", file=sys.stderr, flush=True)
+            return 1
         raise
     finally:
         ex.close()
+    return 0
+
+
+STORE_FULL = (errno.ENOSPC, errno.EDQUOT)
+"""The errnos of a store that has no room left: one line, not a traceback."""
+
+
+def _report(loaded: LoadedConfig, store: Store, g: Graph, record: RunRecord | None,
+            out: Callable[[str], None]) -> None:
+    """The end of a run: unmatched selectors, the counts of node states, the summary block; the
+    record is finished `complete`."""
     for sel in g.unmatched_selectors():
         out(f"  warning: --force/--from/--until {sel!r} matched no node (stages: "
             f"{', '.join(sorted({n.stage.name for n in g.nodes}))})")
@@ -117,4 +135,14 @@ def run_config(loaded: LoadedConfig, store: Store, *, executor: str = "serial", 
     if record:
         _summary_block(loaded, store, g.nodes, record, out)
         record.finish("complete")
-    return 0
+
+
+def _finish_record(record: RunRecord | None, status: str, error: str) -> None:
+    """Finish a failing run's record if the store lets it be written: the error being reported
+    matters more, and an unfinished record reads as `interrupted (killed)` once the run is gone."""
+    if record is None:
+        return
+    try:
+        record.finish(status, error=error)
+    except OSError:
+        pass
