@@ -28,6 +28,9 @@ REQUIRED_FIELDS = (
 KEY_FIELDS = ("stage", "partition", "code_version", "sources_hash", "params", "inputs")
 """Manifest fields hashed into the key, with `key_format` (absent before key format 2) and
 `key_versions` (the package releases the key holds)."""
+DIGEST_REQUIRED_FROM = 3
+"""The key format from which a manifest must carry its `digest`: without this, a flip of the
+field's name ("digesu") would turn the check of every other field off. Older manifests may lack it."""
 _LEGACY_MAX_VERSIONS = 12
 """Manifests written before `key_versions` was recorded: the key's packages are found among at
 most this many recorded versions (2^n candidate subsets)."""
@@ -95,6 +98,11 @@ _TYPES = {
 }
 
 
+def manifest_text(manifest: dict) -> str:
+    """The exact text publish writes as `manifest.json`."""
+    return json.dumps(manifest, indent=1, sort_keys=True)
+
+
 def manifest_digest(manifest: dict) -> str:
     """sha256 of the canonical JSON of a manifest without its `digest` field."""
     return sha256_text(canonical_json({k: v for k, v in manifest.items() if k != "digest"}))
@@ -120,11 +128,24 @@ def manifest_problems(manifest: Any, key: str) -> list[str]:
         return problems
     if manifest["key"] != key:
         return [f"{MANIFEST} names key {manifest['key'][:16]}, not its directory's"]
+    if "digest" not in manifest and manifest.get("key_format", 1) >= DIGEST_REQUIRED_FROM:
+        return [f"{MANIFEST} was edited: it lacks its digest (every manifest of key format "
+                f"{DIGEST_REQUIRED_FROM} or later has one)"]
     if "digest" in manifest and manifest["digest"] != manifest_digest(manifest):
         return [f"{MANIFEST} was edited: its contents no longer match its digest"]
     if not manifest_key_matches(manifest, key):
         return [f"{MANIFEST} was edited: its stage/params/inputs/versions no longer hash to its key"]
     return []
+
+
+def text_problems(obj_dir: Path, manifest: dict) -> list[str]:
+    """[] when the object dir's manifest file holds exactly `manifest_text(manifest)`: an edit that
+    parses to the same JSON (spacing, escapes, number spelling) is still an edit."""
+    try:
+        text = (obj_dir / MANIFEST).read_text()
+    except (OSError, ValueError):
+        return [f"{MANIFEST} does not read"]
+    return [] if text == manifest_text(manifest) else [f"{MANIFEST} was edited: its text is not the text publish wrote"]
 
 
 def sha256_file(path: Path, bufsize: int = 1 << 20) -> str:

@@ -30,7 +30,8 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 from artifacts.manifest import (MANIFEST, SUMMARY, format_problems, hash_files, manifest_digest, manifest_problems,
-                                payload_files, read_manifest, sha256_file, write_json_durable)
+                                manifest_text, payload_files, read_manifest, sha256_file, text_problems,
+                                write_json_durable)
 
 ENV_VAR = "DEXFORGE_STORE"
 DEFAULT_ROOT = ".dexforge"
@@ -283,7 +284,7 @@ class Store:
         m = read_manifest(self.object_dir(key))
         if m is None:
             raise StoreError(f"no complete artifact {key} in store {self.root}")
-        problems = manifest_problems(m, key)
+        problems = manifest_problems(m, key) or text_problems(self.object_dir(key), m)
         if problems:
             raise CorruptArtifactError(key, problems)
         return m
@@ -331,7 +332,7 @@ class Store:
             return [f"{MANIFEST} missing or incomplete"]
         if problems := format_problems(m):
             return problems
-        problems = manifest_problems(m, key)
+        problems = manifest_problems(m, key) or text_problems(d, m)
         files = m["files"]
         for rel, digest in sorted(files.items()):
             p = d / rel
@@ -412,7 +413,7 @@ class Store:
             raise ValueError(f"cannot publish {key}: " + "; ".join(problems))
         _fsync_tree(staging)
         with open(staging / MANIFEST, "w") as f:
-            json.dump(manifest, f, indent=1, sort_keys=True)
+            f.write(manifest_text(manifest))
             f.flush()
             os.fsync(f.fileno())
         _fsync_dir(staging)

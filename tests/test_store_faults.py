@@ -219,15 +219,22 @@ def test_a_hit_deleted_after_the_cache_was_asked_is_recomputed(toy, monkeypatch)
     assert last_run(toy.store)["nodes"]["merge"]["state"] == "computed" and Store(toy.store).verify(merge) == []
 
 
-def _republish(store: Store, key: str) -> None:
-    """Publish `key` again, as a `--force` rerun does (waiting for its lock), with one more file."""
-    m = store.manifest(key)
-    staging = store.new_staging(key)
+def _publish_copy(store: Store, key: str, to_key: str, add: dict[str, str] | None = None, **fields) -> None:
+    """Publish the artifact `key`'s files (plus the files `add` names, with their text) and manifest
+    (with `fields` changed) as `to_key`, waiting for its lock as a run does."""
+    m = dict(store.manifest(key), **fields)
+    staging = store.new_staging(to_key)
     shutil.copytree(store.object_dir(key), staging, dirs_exist_ok=True)
     (staging / "manifest.json").unlink()
-    (staging / "rerun.txt").write_text("written by the rerun")
-    with store.lock(key):
-        store.publish(key, staging, {k: v for k, v in m.items() if k not in ("key", "files", "status", "digest")})
+    for name, text in (add or {}).items():
+        (staging / name).write_text(text)
+    with store.lock(to_key):
+        store.publish(to_key, staging, {k: v for k, v in m.items() if k not in ("key", "files", "status", "digest")})
+
+
+def _republish(store: Store, key: str) -> None:
+    """Publish `key` again, as a `--force` rerun does, with one more file."""
+    _publish_copy(store, key, key, add={"rerun.txt": "written by the rerun"})
 
 
 def test_verify_delete_keeps_an_artifact_republished_while_it_was_checked(toy, capsys, monkeypatch):
@@ -326,6 +333,32 @@ def test_an_edited_manifest_is_reported_by_verify_and_show(toy, capsys):
     _one_error(capsys, keys["merge"]["key"], "was edited")
     assert toy.wf("run", str(toy.cfg)) == 1
     assert "was edited" in capsys.readouterr().err
+
+
+def test_a_manifest_edit_that_keeps_its_json_or_renames_its_digest_is_found(toy, capsys):
+    """Key format 3 manifests: a bit flipped in the field name "digest" (it would switch the digest
+    check off for every later edit) and a newline turned into a space (the same JSON): `verify`
+    calls both edited, and a sound manifest of that format still verifies."""
+    from artifacts.manifest import KEY_FIELDS, components_key
+
+    assert toy.wf("run", str(toy.cfg)) == 0
+    store, keys = Store(toy.store), node_keys(toy.cfg, toy.store)
+    format3 = {}
+    for name in ("merge", "source", "power[0]"):
+        m = store.manifest(keys[name])
+        format3[name] = components_key(dict({f: m[f] for f in KEY_FIELDS}, key_format=3, versions=m["key_versions"]))
+        _publish_copy(store, keys[name], format3[name], key_format=3)
+    assert all(store.verify(k) == [] for k in format3.values())
+    renamed = store.object_dir(format3["merge"]) / "manifest.json"
+    renamed.write_bytes(renamed.read_bytes().replace(b'"digest"', b'"digesu"'))
+    spaced = store.object_dir(format3["source"]) / "manifest.json"
+    spaced.write_text(spaced.read_text().replace("\n", " ", 1))
+    capsys.readouterr()
+    assert toy.wf("verify") == 1
+    out = capsys.readouterr().out
+    assert f"corrupt {format3['merge']} (merge): manifest.json was edited: it lacks its digest" in out
+    assert f"corrupt {format3['source']} (source): manifest.json was edited: its text is not" in out
+    assert format3["power[0]"] not in out and "2 corrupt" in out
 
 
 def test_a_malformed_manifest_gives_one_line_everywhere(toy, capsys):
