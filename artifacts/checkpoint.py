@@ -1,9 +1,11 @@
-"""Intra-stage checkpoints in `scratch/<key>/`: write-then-rename, keep the last two.
+"""Intra-stage checkpoints in `scratch/<key>/`: write-then-rename, keep the last two written.
 
 Each `ckpt_<step>.pt` has a sidecar `ckpt_<step>.pt.sha256` (the file's sha256, written before
 the checkpoint is renamed into place). A stage killed mid-run and restarted with the same cache
 key gets back the newest checkpoint whose checksum matches and that loads; a torn, corrupt or
-unchecksummed file is named and skipped in favour of the one before.
+unchecksummed file is named and skipped in favour of the one before. A save removes the
+checkpoints of later steps (a resumed stage that restarted lower is redoing them) and corrupt ones,
+so what it keeps is the step it wrote and the sound one before it.
 """
 
 from __future__ import annotations
@@ -53,6 +55,8 @@ class Checkpointer:
         """The step the last `load()` returned (None: none loaded)."""
         self.skipped: list[str] = []
         """One line per checkpoint the last `load()` skipped, naming the file and why."""
+        self._written: set[int] = set()
+        """Steps this instance saved: known sound, so a save does not hash them again."""
 
     def steps(self) -> list[int]:
         """Steps of the checkpoint files present, newest first."""
@@ -85,10 +89,22 @@ class Checkpointer:
             os.fsync(f.fileno())
         os.replace(side_tmp, side)
         os.replace(tmp, final)
-        for old in self.steps()[self.keep:]:
-            self.path(old).unlink(missing_ok=True)
-            sidecar(self.path(old)).unlink(missing_ok=True)
+        self._written.add(int(step))
+        self._prune(int(step))
         return final
+
+    def _prune(self, step: int) -> None:
+        """Keep `step` (just saved) and the newest sound checkpoints before it, `keep` in all;
+        remove later steps (being redone: they would shadow the new one) and the rest."""
+        kept = 0
+        for s in self.steps():
+            sound = s == step or (s < step and (s in self._written or checkpoint_problem(self.path(s)) is None))
+            if sound and kept < self.keep:
+                kept += 1
+                continue
+            self.path(s).unlink(missing_ok=True)
+            sidecar(self.path(s)).unlink(missing_ok=True)
+            self._written.discard(s)
 
     def load(self, map_location: str = "cpu") -> tuple[int, dict[str, Any]] | None:
         """The newest checkpoint that passes its checksum and loads, as `(step, state)`; None when

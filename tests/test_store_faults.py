@@ -308,6 +308,26 @@ def test_a_checkpoint_with_flipped_bytes_is_named_skipped_and_never_used(toy, ca
     assert summary["resumed_from"] == 3 and summary["w"] == clean["w"]
 
 
+def test_a_checkpoint_saved_after_corrupt_newer_ones_is_the_one_kept(tmp_path):
+    """The two kept checkpoints (steps 2 and 3) corrupt, so a resumed stage starts over: its save of
+    step 1 removes them (they are being redone) and keeps itself, and later saves keep the last
+    two written."""
+    ck = Checkpointer(tmp_path)
+    for step in (1, 2, 3):
+        ck.save(step, {"step": step})
+    for step in (2, 3):
+        data = bytearray(ck.path(step).read_bytes())
+        data[-5] ^= 1
+        ck.path(step).write_bytes(bytes(data))
+    resumed = Checkpointer(tmp_path)          # a new process
+    assert resumed.load() is None and len(resumed.skipped) == 2
+    resumed.save(1, {"step": 1})
+    assert resumed.steps() == [1] and resumed.load() == (1, {"step": 1})
+    resumed.save(2, {"step": 2})
+    resumed.save(3, {"step": 3})
+    assert resumed.steps() == [3, 2] and resumed.load() == (3, {"step": 3}) and not resumed.skipped
+
+
 # ---- manifests -------------------------------------------------------------------------------
 
 def test_an_edited_manifest_is_reported_by_verify_and_show(toy, capsys):
