@@ -6,7 +6,7 @@ Layout under the root (`--store DIR`, else `$DEXFORGE_STORE`, else `./.dexforge`
     objects/<key[:2]>/<key>/   published artifacts; `manifest.json` is written last
     tmp/<key>.<uuid>/          publish staging of a key; only garbage after a crash (`workflow gc`)
     scratch/<key>/             checkpoints and live metrics of a stage being computed
-    locks/<key>.lock           fcntl lock, held only while a key is computed, published or deleted
+    locks/<key>.lock           fcntl lock, held while a key is computed, published, deleted or opened as a hit
     locks/run-<run_id>.lock    held while that `workflow run` lives
     runs/<run_id>.json         one record per `workflow run`
 
@@ -30,7 +30,8 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 from artifacts.manifest import (MANIFEST, SUMMARY, format_problems, hash_files, manifest_digest, manifest_problems,
-                                payload_files, read_manifest, sha256_file, write_json_durable)
+                                manifest_text, payload_files, read_manifest, sha256_file, text_problems,
+                                write_json_durable)
 
 ENV_VAR = "DEXFORGE_STORE"
 DEFAULT_ROOT = ".dexforge"
@@ -254,6 +255,25 @@ class Store:
         except OSError as e:
             raise ReadOnlyStoreError(f"store {self.root} cannot be written ({e.strerror}: {e.filename})") from None
 
+    def write_problem(self) -> str | None:
+        """Why the store cannot be written (the OS's reason, e.g. `Read-only file system`), probed
+        where deleting writes (locks/, tmp/, objects/); None when it can."""
+        try:
+            for name in ("locks", "tmp", "objects"):
+                (self.root / name).mkdir(exist_ok=True)
+                probe = self.root / name / f".write-probe.{os.getpid()}"
+                probe.touch()
+                probe.unlink()
+        except OSError as e:
+            return e.strerror
+        return None
+
+    def require_writable(self, commands: str) -> None:
+        """ReadOnlyStoreError (one line naming the store, the reason and `commands`, which need to
+        write) unless the store can be written: checked before anything is deleted."""
+        if why := self.write_problem():
+            raise ReadOnlyStoreError(f"store {self.root} cannot be written ({why}); {commands} need a writable store")
+
     # ---- queries
     def has(self, key: str) -> bool:
         """True when the key is published with a complete manifest (checksums not checked)."""
@@ -264,7 +284,7 @@ class Store:
         m = read_manifest(self.object_dir(key))
         if m is None:
             raise StoreError(f"no complete artifact {key} in store {self.root}")
-        problems = manifest_problems(m, key)
+        problems = manifest_problems(m, key) or text_problems(self.object_dir(key), m)
         if problems:
             raise CorruptArtifactError(key, problems)
         return m
@@ -312,7 +332,7 @@ class Store:
             return [f"{MANIFEST} missing or incomplete"]
         if problems := format_problems(m):
             return problems
-        problems = manifest_problems(m, key)
+        problems = manifest_problems(m, key) or text_problems(d, m)
         files = m["files"]
         for rel, digest in sorted(files.items()):
             p = d / rel
@@ -393,7 +413,7 @@ class Store:
             raise ValueError(f"cannot publish {key}: " + "; ".join(problems))
         _fsync_tree(staging)
         with open(staging / MANIFEST, "w") as f:
-            json.dump(manifest, f, indent=1, sort_keys=True)
+            f.write(manifest_text(manifest))
             f.flush()
             os.fsync(f.fileno())
         _fsync_dir(staging)
@@ -411,19 +431,22 @@ class Store:
         return dest
 
     def delete(self, key: str) -> bool:
-        """Remove an object unless its key is locked (being computed or published): first renamed
-        into tmp/ (atomic), then deleted. False when it was locked and so kept."""
+        """Remove an object unless its key is locked (being computed, published or opened as a
+        hit). False when it was locked and so kept."""
         with self.lock(key, blocking=False) as got:
-            if not got:
-                return False
-            d = self.object_dir(key)
-            if d.exists():
-                trash = self.tmp_dir / f"{key}.{uuid.uuid4().hex}.deleted"
-                trash.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(d, trash)
-                shutil.rmtree(trash, ignore_errors=True)
-            self._verified.discard(key)
-            return True
+            if got:
+                self.remove_locked(key)
+            return got
+
+    def remove_locked(self, key: str) -> None:
+        """Remove an object whose lock the caller holds: first renamed into tmp/ (atomic), then deleted."""
+        d = self.object_dir(key)
+        if d.exists():
+            trash = self.tmp_dir / f"{key}.{uuid.uuid4().hex}.deleted"
+            trash.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(d, trash)
+            shutil.rmtree(trash, ignore_errors=True)
+        self._verified.discard(key)
 
 
 def lock_held(path: Path) -> bool:

@@ -26,8 +26,11 @@ import trimesh
 from toy.harness import env, executions, last_run, node_keys, popen, write_config
 
 from artifacts.checkpoint import Checkpointer
+from artifacts.gc import apply_gc, plan_gc
+from artifacts.runs import RunRecord
 from artifacts.store import Store
 from workflow.cli import main
+from workflow.graph import Graph
 
 VISER_IMAGE = re.compile(r"\!\[([^]]*)\]\(([^]]*)\)")
 """The pattern viser inlines as an image read from the server's disk."""
@@ -179,6 +182,88 @@ def test_gc_keeps_the_staging_dir_of_a_running_stage(toy):
     assert train["state"] == "computed" and Store(toy.store).verify(train["key"]) == []
 
 
+def test_gc_keeps_what_a_run_started_after_its_plan_names(toy):
+    """A run that starts between gc's plan and its deletions and names a key the plan would delete
+    (its record names a node's key before the hit opens it): gc keeps that key, deletes the rest."""
+    assert toy.wf("run", str(toy.other)) == 0
+    assert toy.wf("run", str(toy.cfg)) == 0
+    store = Store(toy.store)
+    plan = plan_gc(store, keep_last=1)
+    used = node_keys(toy.other, toy.store)["power[0]"]
+    assert used in plan.delete_keys and len(plan.delete_keys) > 1
+    late = RunRecord(store.runs_dir, "late")   # live: it holds its run lock
+    late.set_node("power[0]", key=used)
+    try:
+        assert apply_gc(store, plan) == [used]
+    finally:
+        late.finish("complete")
+    assert [k for k in plan.delete_keys if store.has(k)] == [used] and store.verify(used) == []
+
+
+def test_a_hit_deleted_after_the_cache_was_asked_is_recomputed(toy, monkeypatch):
+    """gc deleting a key between a run's cache check and its hit (gc read the records before the
+    run named the key): the hit, opened under the key's lock, finds it gone and recomputes it."""
+    assert toy.wf("run", str(toy.cfg)) == 0
+    merge = node_keys(toy.cfg, toy.store)["merge"]
+    cached = Graph._cached
+
+    def cached_then_deleted(self, n):
+        hit = cached(self, n)
+        if n.key == merge:
+            assert Store(toy.store).delete(merge)
+        return hit
+
+    monkeypatch.setattr(Graph, "_cached", cached_then_deleted)
+    assert toy.wf("run", str(toy.cfg)) == 0
+    assert [w for label, _k, w in executions(toy.log) if label == "merge"] == ["run", "run"]
+    assert last_run(toy.store)["nodes"]["merge"]["state"] == "computed" and Store(toy.store).verify(merge) == []
+
+
+def _publish_copy(store: Store, key: str, to_key: str, add: dict[str, str] | None = None, **fields) -> None:
+    """Publish the artifact `key`'s files (plus the files `add` names, with their text) and manifest
+    (with `fields` changed) as `to_key`, waiting for its lock as a run does."""
+    m = dict(store.manifest(key), **fields)
+    staging = store.new_staging(to_key)
+    shutil.copytree(store.object_dir(key), staging, dirs_exist_ok=True)
+    (staging / "manifest.json").unlink()
+    for name, text in (add or {}).items():
+        (staging / name).write_text(text)
+    with store.lock(to_key):
+        store.publish(to_key, staging, {k: v for k, v in m.items() if k not in ("key", "files", "status", "digest")})
+
+
+def _republish(store: Store, key: str) -> None:
+    """Publish `key` again, as a `--force` rerun does, with one more file."""
+    _publish_copy(store, key, key, add={"rerun.txt": "written by the rerun"})
+
+
+def test_verify_delete_keeps_an_artifact_republished_while_it_was_checked(toy, capsys, monkeypatch):
+    """A rerun republishing a key while `verify --delete` hashes its files (old manifest, new files):
+    verify checks holding the key's lock, so the rerun waits, nothing is called corrupt, and the
+    sound republished artifact stays."""
+    import threading
+
+    import artifacts.store as store_module
+
+    assert toy.wf("run", str(toy.cfg)) == 0
+    key = node_keys(toy.cfg, toy.store)["merge"]
+    sha256_file, reruns = store_module.sha256_file, []
+
+    def hash_during_a_rerun(path, *a):
+        if key in str(path) and not reruns:
+            reruns.append(threading.Thread(target=_republish, args=(Store(toy.store), key)))
+            reruns[0].start()
+            reruns[0].join(timeout=1.0)       # published now, unless verify holds the lock
+        return sha256_file(path, *a)
+
+    monkeypatch.setattr(store_module, "sha256_file", hash_during_a_rerun)
+    capsys.readouterr()
+    assert toy.wf("verify", "--delete") == 0, capsys.readouterr().out
+    reruns[0].join(timeout=30)
+    store = Store(toy.store)
+    assert store.verify(key) == [] and "rerun.txt" in store.manifest(key)["files"]
+
+
 def test_a_killed_run_is_listed_as_interrupted(toy, capsys):
     """`ls --runs` shows a SIGKILLed run as interrupted (its run lock is free), not running."""
     cfg = write_config(toy.tmp / "slow.toml", max_iterations=1, train={"steps": 100, "sleep_s": 0.05})
@@ -223,6 +308,26 @@ def test_a_checkpoint_with_flipped_bytes_is_named_skipped_and_never_used(toy, ca
     assert summary["resumed_from"] == 3 and summary["w"] == clean["w"]
 
 
+def test_a_checkpoint_saved_after_corrupt_newer_ones_is_the_one_kept(tmp_path):
+    """The two kept checkpoints (steps 2 and 3) corrupt, so a resumed stage starts over: its save of
+    step 1 removes them (they are being redone) and keeps itself, and later saves keep the last
+    two written."""
+    ck = Checkpointer(tmp_path)
+    for step in (1, 2, 3):
+        ck.save(step, {"step": step})
+    for step in (2, 3):
+        data = bytearray(ck.path(step).read_bytes())
+        data[-5] ^= 1
+        ck.path(step).write_bytes(bytes(data))
+    resumed = Checkpointer(tmp_path)          # a new process
+    assert resumed.load() is None and len(resumed.skipped) == 2
+    resumed.save(1, {"step": 1})
+    assert resumed.steps() == [1] and resumed.load() == (1, {"step": 1})
+    resumed.save(2, {"step": 2})
+    resumed.save(3, {"step": 3})
+    assert resumed.steps() == [3, 2] and resumed.load() == (3, {"step": 3}) and not resumed.skipped
+
+
 # ---- manifests -------------------------------------------------------------------------------
 
 def test_an_edited_manifest_is_reported_by_verify_and_show(toy, capsys):
@@ -250,6 +355,32 @@ def test_an_edited_manifest_is_reported_by_verify_and_show(toy, capsys):
     assert "was edited" in capsys.readouterr().err
 
 
+def test_a_manifest_edit_that_keeps_its_json_or_renames_its_digest_is_found(toy, capsys):
+    """Key format 3 manifests: a bit flipped in the field name "digest" (it would switch the digest
+    check off for every later edit) and a newline turned into a space (the same JSON): `verify`
+    calls both edited, and a sound manifest of that format still verifies."""
+    from artifacts.manifest import KEY_FIELDS, components_key
+
+    assert toy.wf("run", str(toy.cfg)) == 0
+    store, keys = Store(toy.store), node_keys(toy.cfg, toy.store)
+    format3 = {}
+    for name in ("merge", "source", "power[0]"):
+        m = store.manifest(keys[name])
+        format3[name] = components_key(dict({f: m[f] for f in KEY_FIELDS}, key_format=3, versions=m["key_versions"]))
+        _publish_copy(store, keys[name], format3[name], key_format=3)
+    assert all(store.verify(k) == [] for k in format3.values())
+    renamed = store.object_dir(format3["merge"]) / "manifest.json"
+    renamed.write_bytes(renamed.read_bytes().replace(b'"digest"', b'"digesu"'))
+    spaced = store.object_dir(format3["source"]) / "manifest.json"
+    spaced.write_text(spaced.read_text().replace("\n", " ", 1))
+    capsys.readouterr()
+    assert toy.wf("verify") == 1
+    out = capsys.readouterr().out
+    assert f"corrupt {format3['merge']} (merge): manifest.json was edited: it lacks its digest" in out
+    assert f"corrupt {format3['source']} (source): manifest.json was edited: its text is not" in out
+    assert format3["power[0]"] not in out and "2 corrupt" in out
+
+
 def test_a_malformed_manifest_gives_one_line_everywhere(toy, capsys):
     """A manifest with wrong types (inputs a list, params a number): ls, show, lineage, verify, pack
     and run each say so in a line, never with a traceback (pack leaves that artifact out)."""
@@ -275,6 +406,25 @@ def test_a_malformed_manifest_gives_one_line_everywhere(toy, capsys):
     assert toy.wf("run", str(toy.cfg)) == 1
     err = capsys.readouterr().err
     assert "Traceback" not in err and "malformed" in err and "--force merge" in err
+
+
+def test_pack_leaves_out_an_artifact_whose_payload_fails_its_checksum(toy, capsys):
+    """A flipped payload byte: `pack` names the artifact and leaves it out, so unpacking the pack
+    over a store holding a sound copy of that key keeps the sound copy."""
+    assert toy.wf("run", str(toy.cfg)) == 0
+    key = node_keys(toy.cfg, toy.store)["power[1]"]
+    shutil.copytree(toy.store, toy.tmp / "elsewhere")
+    payload = Store(toy.store).object_dir(key) / "values.json"
+    data = bytearray(payload.read_bytes())
+    data[1] ^= 1
+    payload.write_bytes(bytes(data))
+    capsys.readouterr()
+    assert toy.wf("pack", str(toy.tmp / "resume.tgz")) == 0
+    assert f"left out {key[:12]}: file values.json fails its sha256 check" in capsys.readouterr().out
+    with tarfile.open(toy.tmp / "resume.tgz") as tar:
+        assert not [n for n in tar.getnames() if key in n]
+        tar.extractall(toy.tmp / "elsewhere", filter="tar")
+    assert Store(toy.tmp / "elsewhere").verify(key) == []
 
 
 def test_status_names_a_corrupt_hit_and_counts_it_a_miss(toy, capsys):
@@ -329,6 +479,64 @@ def test_a_read_only_store_serves_its_hits_and_names_a_miss(toy):
             if d.is_dir():
                 d.chmod(0o755)
     assert len(list((toy.store / "runs").glob("*.json"))) == n_records and len(executions(toy.log)) == n_exec
+
+
+def test_gc_and_verify_delete_on_a_read_only_store_are_one_line(toy):
+    """gc and `verify --delete` on a store that cannot be written: one line naming the store and
+    why, before anything is deleted; what only reads (gc --dry-run, verify, pack) still works."""
+    assert main(["run", str(toy.cfg), "--store", str(toy.store)]) == 0
+    before = _files(toy.store)
+    prefix = _read_only_prefix(toy.store)
+    try:
+        wf = lambda *a: subprocess.run([*prefix, sys.executable, "-m", "workflow.cli", *a, "--store", str(toy.store)],
+                                       env=env(toy.log), text=True, capture_output=True, timeout=120)
+        for cmd in (["gc", "--keep-last", "1"], ["verify", "--delete"]):
+            r = wf(*cmd)
+            assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+            assert r.stderr.startswith(f"error: store {toy.store} cannot be written (") and \
+                "gc and verify --delete need a writable store" in r.stderr
+        for cmd in (["gc", "--keep-last", "1", "--dry-run"], ["verify"], ["pack", str(toy.tmp / "resume.tgz")]):
+            r = wf(*cmd)
+            assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    finally:
+        for d in [toy.store, *toy.store.rglob("*")]:
+            if d.is_dir():
+                d.chmod(0o755)
+    assert _files(toy.store) == before
+
+
+def test_a_store_filling_up_during_a_run_is_one_line_and_leaves_only_gc_garbage(toy, capsys, monkeypatch):
+    """The disk fills up once a stage has started (every fsync fails with ENOSPC, the run record's
+    too): one `error:` line naming the store, no temp file beside the record, no object dir; what
+    tmp/ keeps is staging gc removes, and once there is room the run completes."""
+    import errno
+
+    from artifacts.store import staging_key
+
+    assert toy.wf("run", str(toy.cfg)) == 0
+    full, fsync, new_staging = [False], os.fsync, Store.new_staging
+
+    def fsync_unless_full(fd):
+        if full[0]:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        fsync(fd)
+
+    def staging_then_full(self, key):
+        full[0] = True
+        return new_staging(self, key)
+
+    monkeypatch.setattr(os, "fsync", fsync_unless_full)
+    monkeypatch.setattr(Store, "new_staging", staging_then_full)
+    capsys.readouterr()
+    assert toy.wf("run", str(toy.other)) == 1
+    _one_error(capsys, f"store {toy.store}: No space left on device", "free space")
+    full[0] = False
+    monkeypatch.setattr(Store, "new_staging", new_staging)
+    assert not list((toy.store / "runs").glob(".*")) and all(staging_key(d.name) for d in (toy.store / "tmp").iterdir())
+    keys = node_keys(toy.other, toy.store)
+    assert not Store(toy.store).object_dir(keys["power[0]"]).exists()
+    assert toy.wf("gc", "--keep-last", "2", "--tmp-age", "0") == 0 and not list((toy.store / "tmp").iterdir())
+    assert toy.wf("run", str(toy.other)) == 0 and toy.wf("verify") == 0
 
 
 @pytest.mark.parametrize("where", ["locks", "runs", "tmp", "scratch", "shard"])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 from artifacts.store import add_store_arg
 
 
@@ -42,6 +44,8 @@ def _gc(args) -> int:
         return 2
     store = Store(args.store)
     plan = plan_gc(store, args.keep_last, args.keep_tag, args.tmp_age)  # GcRefused: one line, rc 2
+    if not args.dry_run:
+        store.require_writable("gc and verify --delete")
     verb = "would delete" if args.dry_run else "deleting"
     print(f"keeping {len(plan.kept_keys & set(store.keys()))} artifacts referenced by "
           f"{len(plan.kept_runs)} runs; {verb} {len(plan.delete_keys)} artifacts, "
@@ -50,7 +54,7 @@ def _gc(args) -> int:
         print(f"  {verb} {k[:12]} {_label(store, k)}")
     if not args.dry_run:
         for k in apply_gc(store, plan):
-            print(f"  kept {k[:12]}: a stage started computing it meanwhile")
+            print(f"  kept {k[:12]}: a run started computing or using it meanwhile")
     return 0
 
 
@@ -60,16 +64,22 @@ def _verify(args) -> int:
 
     store = Store(args.store)
     store.require()  # a path with no store is an error, not "0 artifacts checked"
+    if args.delete:
+        store.require_writable("gc and verify --delete")
     corrupt = total = 0
     for key in store.keys():
         total += 1
-        if problems := store.verify(key):
-            corrupt += 1
-            print(f"corrupt {key} ({_label(store, key)}): " + "; ".join(problems))
-            if args.delete:
-                done = store.delete(key)
-                print(f"  deleted {key[:12]}; the next `workflow run` recomputes it" if done else
-                      f"  kept {key[:12]}: a stage is computing it now")
+        # --delete checks each key holding its lock, so what it deletes is what it found corrupt,
+        # never a sound artifact a rerun republished meanwhile
+        with (store.lock(key, blocking=False) if args.delete else contextlib.nullcontext(False)) as held:
+            if problems := store.verify(key):
+                corrupt += 1
+                print(f"corrupt {key} ({_label(store, key)}): " + "; ".join(problems))
+                if held:
+                    store.remove_locked(key)
+                    print(f"  deleted {key[:12]}; the next `workflow run` recomputes it")
+                elif args.delete:
+                    print(f"  kept {key[:12]}: a run is computing or using it now")
     checkpoints = 0
     if store.scratch_root.is_dir():
         for d in sorted(store.scratch_root.iterdir()):
