@@ -187,6 +187,18 @@ def test_editing_a_module_two_imports_away_misses_the_stage_and_descendants(chai
     assert total["total"] == 4 * (1 + 2 + 3)  # the edited code ran: a stale hit would say 18
 
 
+def _rerun_computes_the_edit(args, store, failed_key: str) -> dict:
+    """A new run (the modules imported afresh) computes `scale` with deep.py's FACTOR = 4 under a new
+    key; returns its nodes."""
+    _forget("chaintoy")
+    assert main(["run", *args]) == 0
+    nodes = last_run(store)["nodes"]
+    assert nodes["scale"]["key"] != failed_key
+    assert json.loads(store.joinpath("objects", nodes["scale"]["key"][:2], nodes["scale"]["key"],
+                                     "summary.json").read_text())["total"] == 4 * (1 + 2 + 3)
+    return nodes
+
+
 def test_code_edited_during_a_run_is_never_filed_under_the_key_of_the_code_it_replaced(chain, capsys):
     """A dynamic pipeline declares nodes late: a module edited after the run imported it keeps the
     key of the code that runs, and the node fails in a line naming the file instead of publishing;
@@ -207,12 +219,8 @@ def test_code_edited_during_a_run_is_never_filed_under_the_key_of_the_code_it_re
         g.result(scale)
     assert "chaintoy/deep.py changed on disk after this run made the key of scale" in failed.value.message
     assert not Store(store).has(scale.key)
-    _forget("chaintoy")
-    assert main(["run", *args]) == 0
-    nodes = last_run(store)["nodes"]
-    assert nodes["source"]["state"] == "hit" and nodes["scale"]["key"] != scale.key
-    assert json.loads(store.joinpath("objects", nodes["scale"]["key"][:2], nodes["scale"]["key"],
-                                     "summary.json").read_text())["total"] == 4 * (1 + 2 + 3)
+    nodes = _rerun_computes_the_edit(args, store, scale.key)
+    assert nodes["source"]["state"] == "hit"
 
 
 def test_a_module_edited_after_its_import_keys_the_code_that_runs_not_the_file(chain, capsys):
@@ -237,12 +245,7 @@ def test_a_module_edited_after_its_import_keys_the_code_that_runs_not_the_file(c
         g.result(scale)
     assert "chaintoy/deep.py changed on disk after this run made the key of scale" in failed.value.message
     assert not Store(store).has(scale.key)
-    _forget("chaintoy")
-    assert main(["run", *args]) == 0
-    nodes = last_run(store)["nodes"]
-    assert nodes["scale"]["key"] != scale.key
-    assert json.loads(store.joinpath("objects", nodes["scale"]["key"][:2], nodes["scale"]["key"],
-                                     "summary.json").read_text())["total"] == 4 * (1 + 2 + 3)
+    _rerun_computes_the_edit(args, store, scale.key)
 
 
 _DATA_STAGE = """
