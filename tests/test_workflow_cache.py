@@ -172,3 +172,19 @@ def test_key_holds_the_releases_of_the_stage_packages_only(monkeypatch):
     old = keys.key_components(learn, P(), None, {}, {})
     installed["torch"] = "2.15.0"
     assert "torch 2.14.0 -> 2.15.0" in keys.explain_change(old, keys.key_components(learn, P(), None, {}, {}))
+
+
+def test_a_param_that_is_not_plain_data_is_named_with_its_stage():
+    from dataclasses import dataclass, field
+    from pathlib import Path
+
+    from workflow import keys
+    from workflow.stage import Stage
+
+    @dataclass
+    class P:
+        folder: Path = field(default_factory=lambda: Path("meshes"))
+
+    stage = Stage("paths", P, run=lambda ctx, inputs, p: {})
+    with pytest.raises(TypeError, match="stage paths: params must be plain data .*Path"):
+        keys.key_components(stage, P(), None, {}, {})

@@ -48,6 +48,19 @@ def params_dict(params: Any) -> dict:
     return dataclasses.asdict(params)
 
 
+def _not_plain(stage_name: str, e: Exception) -> TypeError:
+    return TypeError(f"stage {stage_name}: params must be plain data (numbers, strings, bools, lists, dicts, "
+                     f"nested dataclasses) to enter the cache key: {e}")
+
+
+def _plain_params(stage, params: Any) -> dict:
+    """The params as the manifest records them (tuples as lists); TypeError naming the stage otherwise."""
+    try:
+        return json.loads(canonical_json(params_dict(params)))
+    except (TypeError, ValueError) as e:
+        raise _not_plain(stage.name, e) from None
+
+
 def key_components(stage, params: Any, partition: str | None, inputs: dict[str, Any],
                    source_hashes: dict[str, str]) -> dict:
     """The dict hashed into the key. `inputs` values are keys or lists of keys."""
@@ -57,7 +70,7 @@ def key_components(stage, params: Any, partition: str | None, inputs: dict[str, 
         "partition": partition,
         "code_version": str(stage.code_version),
         "sources_hash": sha256_text(canonical_json(source_hashes)),
-        "params": json.loads(canonical_json(params_dict(params))),  # tuples as lists, as recorded
+        "params": _plain_params(stage, params),
         "inputs": {k: sorted(v) if isinstance(v, list) else v for k, v in inputs.items()},
         "versions": package_versions(stage.packages),
     }
@@ -69,8 +82,7 @@ def cache_key(components: dict) -> str:
     try:
         return components_key(components)
     except (TypeError, ValueError) as e:
-        raise TypeError(f"stage {components['stage']}: params must be plain data (numbers, strings, "
-                        f"bools, lists, dicts, nested dataclasses) to enter the cache key: {e}") from None
+        raise _not_plain(components["stage"], e) from None
 
 
 def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
