@@ -5,8 +5,8 @@ key a kept run names, and everything in those keys' lineage, survives; so does a
 computed (its lock is held). Each key is deleted holding its lock, after the live runs' records
 are read again: a run that started after the plan names its keys before its hits open them under
 the same lock, so gc either sees the run's record and keeps the key, or the run finds it gone and
-recomputes it. Staging dirs in `tmp/`
-older than `tmp_age_s` are removed too, unless the key they stage is locked. Run records are never
+recomputes it; the same holds for a key's `scratch/` (a late run's resume checkpoints). Staging
+dirs in `tmp/` older than `tmp_age_s` are removed too, unless the key they stage is locked. Run records are never
 deleted: they are small and explain later cache misses.
 
 gc refuses (GcRefused, nothing deleted) rather than guess: without a scope, with N < 1, with a tag
@@ -20,6 +20,7 @@ import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from artifacts.lineage import ancestors
 from artifacts.runs import read_run, read_runs, record_paths, run_is_live
@@ -84,10 +85,9 @@ def apply_gc(store: Store, plan: GcPlan) -> list[str]:
     (or its lineage): a key a run computes, or uses since the plan was made, is kept. Returns the
     keys kept for that reason."""
     live = _LiveRuns(store, plan.kept_keys)
-    busy = [k for k in plan.delete_keys if not _delete_unneeded(store, k, live)]
-    for k in plan.delete_scratch:
-        if not _remove_locked(store, k, store.scratch_dir(k)):
-            busy.append(k)
+    busy = [k for k in plan.delete_keys if not _delete_unneeded(store, k, live, lambda k=k: store.remove_locked(k))]
+    busy += [k for k in plan.delete_scratch   # a late run's resume checkpoints are its to keep
+             if not _delete_unneeded(store, k, live, lambda k=k: _remove(store.scratch_dir(k)))]
     for name in plan.delete_tmp:
         if key := staging_key(name):
             _remove_locked(store, key, store.tmp_dir / name)
@@ -132,12 +132,13 @@ class _LiveRuns:
         return self.kept
 
 
-def _delete_unneeded(store: Store, key: str, live: _LiveRuns) -> bool:
-    """Delete `key` holding its lock unless a stage holds it or a live run needs it (False: kept)."""
+def _delete_unneeded(store: Store, key: str, live: _LiveRuns, remove: Callable[[], None]) -> bool:
+    """`remove()` (the key's artifact or scratch) holding `key`'s lock, unless a stage holds it or a
+    live run needs the key (False: kept)."""
     with store.lock(key, blocking=False) as got:
         if not got or (needed := live.needed()) is None or key in needed:
             return False
-        store.remove_locked(key)
+        remove()
         return True
 
 

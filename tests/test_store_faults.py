@@ -200,6 +200,24 @@ def test_gc_keeps_what_a_run_started_after_its_plan_names(toy):
     assert [k for k in plan.delete_keys if store.has(k)] == [used] and store.verify(used) == []
 
 
+def test_gc_keeps_the_scratch_of_a_key_a_run_started_after_its_plan_names(toy):
+    """A late run's node that will resume from its checkpoints in `scratch/`: gc keeps them."""
+    assert toy.wf("run", str(toy.cfg)) == 0
+    store = Store(toy.store)
+    pending = "ab" * 32
+    store.scratch_dir(pending).mkdir(parents=True)
+    (store.scratch_dir(pending) / "ckpt_000010.pt").write_bytes(b"resume state")
+    plan = plan_gc(store, keep_last=1)
+    assert pending in plan.delete_scratch
+    late = RunRecord(store.runs_dir, "late")   # live: it holds its run lock
+    late.set_node("train", key=pending)
+    try:
+        assert apply_gc(store, plan) == [pending]
+    finally:
+        late.finish("complete")
+    assert (store.scratch_dir(pending) / "ckpt_000010.pt").read_bytes() == b"resume state"
+
+
 def test_a_hit_deleted_after_the_cache_was_asked_is_recomputed(toy, monkeypatch):
     """gc deleting a key between a run's cache check and its hit (gc read the records before the
     run named the key): the hit, opened under the key's lock, finds it gone and recomputes it."""
