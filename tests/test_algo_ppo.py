@@ -37,6 +37,12 @@ def test_ppo_solves_reach(seed):
     assert all(math.isfinite(h[k]) for h in history for k in ("loss/value", "loss/surrogate", "kl", "lr"))
 
 
+def test_more_minibatches_than_rollout_samples_is_refused_before_any_step():
+    env = PointMassReach(2, seed=0)
+    with pytest.raises(ValueError, match=r"num_minibatches = 32 is more than a rollout's 16 samples"):
+        make_ppo(env, 0, num_minibatches=32).learn(env, 1)
+
+
 def test_gae_matches_hand_computation():
     r = torch.tensor([[1.0], [2.0], [3.0]])
     v = torch.tensor([[0.5], [0.5], [0.5]])

@@ -125,6 +125,10 @@ class OnPolicyLearner:
         success_rate (NaN without info["episode_success"] or finished episodes), the update's
         loss/<name> and kl, lr, action_std, time/rollout, time/update (s), fps (env steps/s).
         """
+        if (n := self.cfg.num_steps * env.num_envs) < self.cfg.num_minibatches:
+            raise ValueError(f"num_minibatches = {self.cfg.num_minibatches} is more than a rollout's {n} samples "
+                             f"(num_steps x {env.num_envs} worlds): every minibatch would be empty; lower it or "
+                             f"add worlds")
         stats: dict = {}
         for _ in range(iterations):
             t0 = time.perf_counter()
