@@ -12,6 +12,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import re
 import socket
 import time
 import uuid
@@ -25,6 +26,11 @@ from artifacts.store import lock_held
 
 def now_iso() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+
+
+RUN_ID = re.compile(r"[0-9A-Za-z_-]+(\.[0-9A-Za-z_-]+)*")
+"""What a run id may be (RunRecord makes `YYYYmmddTHHMMSS-xxxxxx`): a record naming `x/../../y` would
+point its lock probe outside the store."""
 
 
 def run_lock_path(runs_dir: Path, run_id: str) -> Path:
@@ -82,7 +88,8 @@ def record_problems(record: Any) -> list[str]:
     if not isinstance(record, dict):
         return [f"is not a table but {type(record).__name__}"]
     checks = {
-        "run_id": (lambda v: isinstance(v, str), "a string"),
+        "run_id": (lambda v: isinstance(v, str) and RUN_ID.fullmatch(v) is not None,
+                   "a name of letters, digits, '_', '-' and inner '.' (it names the run's lock file)"),
         "tags": (lambda v: isinstance(v, list) and all(isinstance(t, str) for t in v), "a list of strings"),
         "nodes": (lambda v: isinstance(v, dict) and all(
             isinstance(n, dict) and isinstance(n.get("key", ""), str) for n in v.values()),

@@ -25,6 +25,7 @@ import json
 import os
 import re
 import shutil
+import stat
 import uuid
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
@@ -451,10 +452,18 @@ class Store:
 
 def lock_held(path: Path) -> bool:
     """True while some process holds the fcntl lock on `path` (probed read-only, so it works on a
-    read-only store; a missing file is a free lock)."""
+    read-only store; a missing file, or anything but a regular file, is a free lock: the probe never
+    opens a FIFO or follows a link, which could block or read outside the store)."""
     try:
-        fd = os.open(path, os.O_RDONLY)
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOFOLLOW)
     except (FileNotFoundError, NotADirectoryError):
+        return False
+    except OSError as e:
+        if e.errno == errno.ELOOP:   # a link, not a lock file
+            return False
+        raise
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
         return False
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

@@ -164,6 +164,35 @@ def test_a_run_record_of_wrong_types_is_named_and_skipped(toy, capsys):
     _one_error(capsys, str(bad_path))
 
 
+def test_a_run_id_that_climbs_out_of_the_store_is_named_and_never_probed(toy, capsys):
+    """A record whose run_id is `x/../../../y` would point its lock probe outside the store: the
+    record is named as malformed and left out, never probed."""
+    from dashboard.store_view import StoreView
+
+    assert toy.wf("run", str(toy.cfg)) == 0
+    good = last_run(toy.store)
+    os.mkfifo(toy.tmp / "victim.lock")   # where the probe would land: opening it would block
+    (toy.store / "locks" / "run-x").mkdir(parents=True)
+    bad = dict(good, run_id="x/../../../victim", status="running")
+    (toy.store / "runs" / "bad.json").write_text(json.dumps(bad))
+    view = StoreView(toy.store)
+    assert [r.run_id for r in view.runs()] == [good["run_id"]]
+    assert "run_id must be a name of letters" in view.run_problems[0]
+
+
+def test_a_lock_path_that_is_not_a_regular_file_is_a_free_lock_and_never_blocks(toy):
+    """A FIFO (or a link) where a key's lock file belongs: the probe opens it without blocking or
+    following it, and calls the key not running."""
+    from artifacts.store import lock_held
+
+    locks = toy.store / "locks"
+    locks.mkdir(parents=True)
+    os.mkfifo(locks / "fifo.lock")
+    (locks / "link.lock").symlink_to(toy.tmp / "elsewhere.lock")
+    (toy.tmp / "elsewhere.lock").write_text("")
+    assert lock_held(locks / "fifo.lock") is False and lock_held(locks / "link.lock") is False
+
+
 def test_gc_keeps_the_staging_dir_of_a_running_stage(toy):
     """gc while a long stage runs (its staging dir older than --tmp-age): the stage's lock keeps
     the dir, and the stage finishes and publishes."""
