@@ -8,6 +8,7 @@ check shapes at the boundary, and reading never unpickles (`allow_pickle=False`)
 from __future__ import annotations
 
 import json
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +19,8 @@ EPISODES_DIR = "episodes"
 OBJECT_BODY = "object"
 """Name of the grasped object's body in `bodies` (the replay follows it)."""
 SHAPE_TYPES = ("capsule", "box", "sphere", "mesh")
+SIZE_LENGTH = {"capsule": 2, "box": 3, "sphere": 1, "mesh": 0}
+"""How many `size` numbers each shape type reads (radius, half-height; half-extents; radius)."""
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,127}$")
 
 
@@ -71,9 +74,9 @@ def episode_path(artifact_dir: Path, name: str) -> Path:
 def list_episodes(artifact_dir: Path) -> list[str]:
     """Names of the episodes recorded in an artifact directory, sorted."""
     folder = Path(artifact_dir) / EPISODES_DIR
-    if not folder.is_dir():
+    if not folder.is_dir() or folder.is_symlink():
         return []
-    return sorted(p.stem for p in folder.glob("*.npz") if _NAME.match(p.stem))
+    return sorted(p.stem for p in folder.glob("*.npz") if _NAME.match(p.stem) and not p.is_symlink())
 
 
 def write_episode(artifact_dir: Path, name: str, episode: Episode) -> Path:
@@ -98,6 +101,8 @@ def write_episode(artifact_dir: Path, name: str, episode: Episode) -> Path:
 def read_episode(artifact_dir: Path, name: str) -> Episode:
     """Read and validate `<artifact_dir>/episodes/<name>.npz` (no pickle)."""
     path = episode_path(artifact_dir, name)
+    if path.is_symlink() or path.parent.is_symlink():   # a link could point outside the store
+        raise EpisodeError(f"Episode {name!r} in {artifact_dir} is a link; only recorded files are read.")
     if not path.is_file():
         raise EpisodeError(f"No episode {name!r} in {artifact_dir} (expected {path}).")
     try:
@@ -170,5 +175,23 @@ def _check_body(body: object, fail) -> None:
             raise fail(f"body {body['body']!r}: shape type {kind!r} is not one of {SHAPE_TYPES}.")
         if len(shape.get("xform", ())) != 7:
             raise fail(f"body {body['body']!r}: shape xform must be [px,py,pz,qx,qy,qz,qw].")
-        if kind == "mesh" and ("vertices" not in shape or "faces" not in shape):
-            raise fail(f"body {body['body']!r}: a mesh shape needs 'vertices' and 'faces'.")
+        size = shape.get("size")
+        if not (isinstance(size, list) and len(size) >= SIZE_LENGTH[kind]
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in size)):
+            raise fail(f"body {body['body']!r}: a {kind} shape's 'size' must be at least {SIZE_LENGTH[kind]} "
+                       f"finite numbers, got {size!r:.60}.")
+        if kind == "mesh":
+            _check_mesh(shape, body["body"], fail)
+
+
+def _check_mesh(shape: dict, body: str, fail) -> None:
+    """A mesh shape's vertices are (N, 3) finite numbers and its faces (M, 3) indices into them."""
+    try:
+        v = np.asarray(shape["vertices"], dtype=np.float64)
+        f = np.asarray(shape["faces"], dtype=np.int64)
+    except (KeyError, TypeError, ValueError, OverflowError):
+        raise fail(f"body {body!r}: a mesh shape needs numeric 'vertices' and 'faces'.") from None
+    if v.ndim != 2 or v.shape[1] != 3 or not np.isfinite(v).all():
+        raise fail(f"body {body!r}: mesh vertices must be (N, 3) finite numbers, got shape {v.shape}.")
+    if f.ndim != 2 or f.shape[1] != 3 or (f.size and (f.min() < 0 or f.max() >= len(v))):
+        raise fail(f"body {body!r}: mesh faces must be (M, 3) indices below {len(v)}, got shape {f.shape}.")

@@ -35,6 +35,10 @@ def test_episode_without_cloud(tmp_path):
     (lambda e: e.bodies[0]["shapes"][0].update(type="cone"), "shape type 'cone'"),
     (lambda e: setattr(e, "cloud_label", None), "cloud and cloud_label"),
     (lambda e: e.body_q.__setitem__((0, 0, 0), np.nan), "non-finite"),
+    (lambda e: e.bodies[1]["shapes"][0].update(size=[]), "capsule shape's 'size' must be at least 2"),
+    (lambda e: e.bodies[0]["shapes"][0].update(size=[0.1, "x", 0.1]), "box shape's 'size'"),
+    (lambda e: e.bodies[-1]["shapes"][0].update(faces=[[0, 1, 99]]), "mesh faces must be .* indices below"),
+    (lambda e: e.bodies[-1]["shapes"][0].update(vertices=[[0.0, 1.0]]), r"mesh vertices must be \(N, 3\)"),
 ])
 def test_malformed_episodes_are_refused(tmp_path, change, message):
     ep = demo_episode(steps=4)
@@ -55,3 +59,20 @@ def test_pickled_content_is_not_loaded(tmp_path):
              object_pos=ep.object_pos, goal=ep.goal, bodies=np.array([{"x": 1}], dtype=object))
     with pytest.raises(EpisodeError, match="not a readable episode"):
         read_episode(tmp_path, "p")
+
+
+def test_a_linked_episode_is_neither_listed_nor_read(tmp_path):
+    """An episode file (or folder) that is a link could point outside the store the dashboard serves."""
+    outside, artifact = tmp_path / "outside", tmp_path / "artifact"
+    write_episode(outside, "secret", demo_episode(steps=2))
+    write_episode(artifact, "own", demo_episode(steps=2))
+    (artifact / "episodes" / "leak.npz").symlink_to(outside / "episodes" / "secret.npz")
+    assert list_episodes(artifact) == ["own"]
+    with pytest.raises(EpisodeError, match="is a link"):
+        read_episode(artifact, "leak")
+    linked = tmp_path / "linked"
+    linked.mkdir()
+    (linked / "episodes").symlink_to(outside / "episodes")
+    assert list_episodes(linked) == []
+    with pytest.raises(EpisodeError, match="is a link"):
+        read_episode(linked, "secret")
