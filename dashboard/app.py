@@ -9,17 +9,20 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import viser
 
 from dashboard import clusters_tab, replay_tab
+from dashboard import markdown as md
 from dashboard.clusters_tab import ClustersTab
 from dashboard.curves_tab import CurvesTab
 from dashboard.replay_tab import ReplayTab
 from dashboard.results_tab import ResultsTab
 from dashboard.runs_tab import RunsTab
 from dashboard.store_view import RunInfo, StoreView
+from dashboard.widgets import ArtifactPicker
 
 log = logging.getLogger(__name__)
 TABS = ("Runs", "Curves", "Clusters", "Replay", "Results")
@@ -59,6 +62,16 @@ class Dashboard:
                 self.replay = ReplayTab(self.server, self.view, self.lock, self._show_only)
             with tabs.add_tab(TABS[4]):
                 self.results = ResultsTab(self.server, self.view, self.lock)
+            self._tabs: list[tuple[str, Callable[[], object], viser.GuiMarkdownHandle, ArtifactPicker | None]] = [
+                (TABS[0], self.runs.refresh, self.runs.header, None),
+                (TABS[1], self.curves.update, self.curves.status, None),
+                (TABS[2], self.clusters.refresh, self.clusters.info, self.clusters.picker),
+                (TABS[3], self.replay.refresh, self.replay.info, self.replay.picker),
+                (TABS[4], self.results.refresh, self.results.body, self.results.picker),
+            ]
+            """Per tab: its name, its refresh, the Markdown that shows a failure, its artifact picker."""
+            self._failures: dict[str, str] = {}
+            """Tab name -> the line its last refresh failed with (logged once, not every poll)."""
             self.refresh()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="dashboard-poll", daemon=True)
@@ -78,13 +91,27 @@ class Dashboard:
                 handle.visible = other == root
 
     def refresh(self) -> None:
-        """One poll of the store: runs and node states, live metrics, new artifacts."""
+        """One poll of the store: runs and node states, live metrics, new artifacts. Each tab is
+        refreshed in its own guard, so bad store content in one leaves the others live."""
         with self.lock:
-            self.runs.refresh()
-            self.curves.update()
-            self.clusters.refresh()
-            self.replay.refresh()
-            self.results.refresh()
+            for name, refresh, note, picker in self._tabs:
+                try:
+                    refresh()
+                except Exception as exc:  # store content is data: a bad item is one line, not a dead view
+                    self._failed(name, note, picker, exc)
+                else:
+                    self._failures.pop(name, None)
+
+    def _failed(self, name: str, note: viser.GuiMarkdownHandle, picker: ArtifactPicker | None,
+                exc: Exception) -> None:
+        """Show one line in the tab (naming its artifact, if one is picked) and log it once."""
+        key = picker.key if picker is not None else None
+        line = (f"{name} tab: cannot show" + (f" artifact {key[:12]}" if key else " the store")
+                + f": {type(exc).__name__}: {exc}")
+        note.content = md.text(line)
+        if self._failures.get(name) != line:
+            self._failures[name] = line
+            log.warning("dashboard: %s (retrying every poll)", line)
 
     def start(self) -> "Dashboard":
         self._thread.start()
@@ -99,10 +126,7 @@ class Dashboard:
                 self.replay.tick()
             if elapsed >= next_poll:
                 next_poll = elapsed + self.poll_s
-                try:
-                    self.refresh()
-                except Exception:  # a half-written file must not stop the live view for good
-                    log.exception("dashboard: polling the store failed; retrying next poll")
+                self.refresh()  # each tab's refresh is guarded: a half-written file is retried next poll
 
     def stop(self) -> None:
         self._stop.set()

@@ -1,11 +1,29 @@
-"""The dashboard's view of a store: node states from locks and manifests, live metrics curves."""
+"""The dashboard's view of a store: node states from locks and manifests, live metrics curves,
+and the tabs on hostile store content (one line naming the bad item, never a crash)."""
+
+import io
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 
 from artifacts.metrics import MetricsWriter
+from dashboard.app import Dashboard
 from dashboard.curves import CurveModel
+from dashboard.screenshots import free_port
 from dashboard.store_view import StoreView
 from dashboard_testing import StoreBuilder, build_demo_store, curve, key_of
+
+
+@contextmanager
+def dashboard(root: Path) -> Iterator[Dashboard]:
+    """A Dashboard on `root`, built (its first refresh) but not polling; stopped on exit."""
+    dash = Dashboard(root, port=free_port(), environment_map=False)
+    try:
+        yield dash
+    finally:
+        dash.stop()
 
 
 def test_node_states_and_order(tmp_path):
@@ -86,3 +104,21 @@ def test_live_metrics_grow_while_the_stage_runs(tmp_path):
             f.write(b"\x06\x40\x00\x00")  # a torn record at the tail is skipped quietly
         model.refresh()
         assert len(model.series[0].records) == 30
+
+
+def test_a_bad_item_is_one_line_in_its_tab_and_the_others_still_refresh(tmp_path):
+    b = StoreBuilder(tmp_path)
+    report = b.artifact("report", "report", files={"report.md": b"# R\n"})
+    (b.obj(report) / "notes.md").mkdir()  # a directory named like a report file
+    tasks = b.artifact("tasks", "task_samples", files={
+        "tasks.npz": lambda p: np.savez(p, cloud=np.zeros((2, 8, 3)), label=np.ones((2, 8)))})
+    buf = io.BytesIO()
+    np.savez(buf, assignment=np.arange(2))
+    clusters = b.artifact("clusters", "clustering", inputs={"samples": tasks},
+                          files={"clusters.npz": buf.getvalue()[:-30]})  # a truncated zip
+    b.record.finish("complete")
+    with dashboard(tmp_path) as dash:
+        assert "notes.md" in dash.results.body.content
+        assert clusters[:12] in dash.clusters.info.content
+        assert "\n" not in dash.clusters.info.content.strip()
+        assert b.record.run_id in dash.runs.header.content.replace("\\", "")
