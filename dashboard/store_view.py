@@ -7,6 +7,7 @@ records, metrics and locks. Store contents are data: JSON, npz without pickle, M
 from __future__ import annotations
 
 import json
+import math
 import re
 from datetime import datetime
 from dataclasses import dataclass, field
@@ -158,7 +159,7 @@ class StoreView:
         return NodeStatus(
             label=label, stage=str(node.get("stage", "?")),
             partition=None if partition is None else str(partition), key=key, state=state,
-            why=why, duration_s=float(duration) if isinstance(duration, (int, float)) else None,
+            why=why, duration_s=_seconds(duration),
             started=started,
         )
 
@@ -166,6 +167,18 @@ class StoreView:
 def _check_key(key: str) -> None:
     if not _KEY.match(key):
         raise ValueError(f"{key!r} is not a cache key (lower-case hex, 16-128 characters).")
+
+
+def _seconds(value: object) -> float | None:
+    """A recorded duration as finite seconds, else None (not a number, NaN, or an int like 10**400
+    too large for a float): store content is data, the Runs tab shows "–" for it."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        seconds = float(value)
+    except OverflowError:
+        return None
+    return seconds if math.isfinite(seconds) else None
 
 
 def _read_json(path: Path) -> dict | None:

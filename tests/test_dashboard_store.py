@@ -106,6 +106,16 @@ def test_live_metrics_grow_while_the_stage_runs(tmp_path):
         assert len(model.series[0].records) == 30
 
 
+def test_a_duration_that_is_no_finite_float_is_unknown(tmp_path):
+    b = StoreBuilder(tmp_path)
+    for name, duration in (("huge", 10**400), ("nan", float("nan")), ("text", "1.5"), ("ok", 2)):
+        b.artifact(name, "specialist", label=name, publish=False, reason="x")
+        b.record.set_node(name, duration_s=duration)
+    b.record.finish("complete")
+    nodes = {n.label: n.duration_s for n in StoreView(tmp_path).runs()[0].nodes}
+    assert nodes == {"huge": None, "nan": None, "text": None, "ok": 2.0}
+
+
 def test_a_bad_item_is_one_line_in_its_tab_and_the_others_still_refresh(tmp_path):
     b = StoreBuilder(tmp_path)
     report = b.artifact("report", "report", files={"report.md": b"# R\n"})
