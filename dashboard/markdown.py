@@ -54,11 +54,14 @@ def code_block(data: object) -> str:
 
 def _inline_image(alt: str, url: str, root: Path) -> str:
     """`![alt](data:...)` for an image file inside `root`, else a note saying it is not shown."""
-    path = (root / url.strip()).resolve()
-    inside = path.is_relative_to(root.resolve()) and path.is_file()
-    if inside and path.suffix.lower() in MIME and path.stat().st_size <= MAX_IMAGE_BYTES:
-        data = base64.b64encode(path.read_bytes()).decode()
-        return f"![{html.escape(alt, quote=False)}](data:{MIME[path.suffix.lower()]};base64,{data})"
+    try:
+        path = (root / url.strip()).resolve()
+        inside = path.is_relative_to(root.resolve()) and path.is_file()
+        if inside and path.suffix.lower() in MIME and path.stat().st_size <= MAX_IMAGE_BYTES:
+            data = base64.b64encode(path.read_bytes()).decode()
+            return f"![{html.escape(alt, quote=False)}](data:{MIME[path.suffix.lower()]};base64,{data})"
+    except (OSError, ValueError, RuntimeError):  # a NUL byte in the path, a symlink loop, unreadable
+        pass
     return text(f"[image {url} not shown: only image files inside this artifact are]")
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from artifacts.metrics import MetricsWriter
+from dashboard import markdown as md
 from dashboard.app import Dashboard
 from dashboard.curves import CurveModel
 from dashboard.screenshots import free_port
@@ -114,6 +115,12 @@ def test_a_duration_that_is_no_finite_float_is_unknown(tmp_path):
     b.record.finish("complete")
     nodes = {n.label: n.duration_s for n in StoreView(tmp_path).runs()[0].nodes}
     assert nodes == {"huge": None, "nan": None, "text": None, "ok": 2.0}
+
+
+def test_a_report_image_path_that_cannot_be_a_file_is_not_shown(tmp_path):
+    (tmp_path / "loop.png").symlink_to(tmp_path / "loop.png")
+    for url in ("a\x00.png", "loop.png"):
+        assert "not shown" in md.document(f"# R\n\n![x]({url})\n", tmp_path)
 
 
 def test_a_bad_item_is_one_line_in_its_tab_and_the_others_still_refresh(tmp_path):
