@@ -2,6 +2,7 @@
 and the tabs on hostile store content (one line naming the bad item, never a crash)."""
 
 import io
+import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -121,6 +122,29 @@ def test_a_report_image_path_that_cannot_be_a_file_is_not_shown(tmp_path):
     (tmp_path / "loop.png").symlink_to(tmp_path / "loop.png")
     for url in ("a\x00.png", "loop.png"):
         assert "not shown" in md.document(f"# R\n\n![x]({url})\n", tmp_path)
+
+
+def test_the_results_tab_reads_only_regular_report_files(tmp_path, monkeypatch):
+    b = StoreBuilder(tmp_path)
+    key = b.artifact("report", "report", files={"a.md": b"# Fine\n", "b.md": b"# Unreadable\n"})
+    (b.obj(key) / "notes.md").mkdir()
+    os.mkfifo(b.obj(key) / "report.md")  # opening it would block until a writer comes
+    original = Path.read_text
+
+    def read_text(self: Path, *args, **kwargs) -> str:  # root reads any file: deny one by hand
+        if self.name == "b.md":
+            raise PermissionError(13, "Permission denied")
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "read_text", read_text)
+    b.record.finish("complete")
+    with dashboard(tmp_path) as dash:
+        body = dash.results.body.content
+    body = body.replace("\\", "")
+    assert "a.md\n\n# Fine" in body
+    assert "notes.md\n\nNot shown: not a regular file." in body
+    assert "report.md\n\nNot shown: not a regular file." in body
+    assert "b.md\n\nCannot read this file: Permission denied." in body
 
 
 def test_a_bad_item_is_one_line_in_its_tab_and_the_others_still_refresh(tmp_path):
