@@ -147,7 +147,7 @@ def test_the_results_tab_reads_only_regular_report_files(tmp_path, monkeypatch):
     assert "b.md\n\nCannot read this file: Permission denied." in body
 
 
-def test_a_bad_item_is_one_line_in_its_tab_and_the_others_still_refresh(tmp_path):
+def test_a_bad_item_is_one_line_in_its_tab_and_the_others_still_refresh(tmp_path, caplog):
     b = StoreBuilder(tmp_path)
     report = b.artifact("report", "report", files={"report.md": b"# R\n"})
     (b.obj(report) / "notes.md").mkdir()  # a directory named like a report file
@@ -163,3 +163,14 @@ def test_a_bad_item_is_one_line_in_its_tab_and_the_others_still_refresh(tmp_path
         assert clusters[:12] in dash.clusters.info.content
         assert "\n" not in dash.clusters.info.content.strip()
         assert b.record.run_id in dash.runs.header.content.replace("\\", "")
+
+        def broken() -> None:  # a failure no tab foresees reaches the guard
+            raise RuntimeError("boom")
+
+        dash._tabs[4] = ("Results", broken) + dash._tabs[4][2:]
+        caplog.clear()
+        dash.refresh()
+        dash.refresh()  # a failure that persists is logged once, not every poll
+        assert dash.results.body.content.replace("\\", "") == (
+            f"Results tab: cannot show artifact {report[:12]}: RuntimeError: boom")
+        assert [(r.levelname, r.exc_info) for r in caplog.records] == [("WARNING", None)]
