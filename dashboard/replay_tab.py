@@ -43,8 +43,11 @@ def shape_mesh(shape: dict) -> trimesh.Trimesh:
         return trimesh.creation.box(extents=[2.0 * s for s in size[:3]])
     if kind == "sphere":
         return trimesh.creation.icosphere(subdivisions=2, radius=size[0])
-    return trimesh.Trimesh(np.asarray(shape["vertices"], dtype=np.float32),
-                           np.asarray(shape["faces"], dtype=np.int64), process=False)
+    vertices = np.asarray(shape["vertices"], dtype=np.float32).reshape(-1, 3)
+    faces = np.asarray(shape["faces"], dtype=np.int64).reshape(-1, 3)
+    if faces.size and not 0 <= faces.min() <= faces.max() < len(vertices):
+        raise ValueError(f"mesh faces index past its {len(vertices)} vertices")
+    return trimesh.Trimesh(vertices, faces, process=False)
 
 
 def xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
@@ -107,6 +110,20 @@ class ReplayTab:
         except EpisodeError as exc:
             self.info.content = f"Cannot show this episode: {md.text(exc)}"
             return
+        try:
+            self._build(ep)
+        except (ValueError, IndexError, TypeError, KeyError) as exc:  # bodies that read but make no shapes
+            self.server.scene.remove_by_name(ROOT)
+            self.bodies, self.cloud = [], None
+            self.info.content = md.text(f"Cannot show episode {self.name.value}: {exc}")
+            return
+        self.episode = ep
+        self.frame.max = max(1, ep.num_steps - 1)
+        self.frame.value = 0
+        self.show_frame(0)
+
+    def _build(self, ep: Episode) -> None:
+        """The episode's scene under ROOT: one frame per body holding its shapes, the goal, the cloud."""
         scene = self.server.scene
         scene.add_frame(ROOT, show_axes=False)
         self.on_show(ROOT)
@@ -114,8 +131,11 @@ class ReplayTab:
             frame = scene.add_frame(f"{ROOT}/bodies/b{i}", show_axes=False)
             colour = OBJECT_COLOUR if i == ep.object_body else HAND_COLOUR
             for j, shape in enumerate(body["shapes"]):
-                mesh = shape_mesh(shape)
-                xf = np.asarray(shape["xform"], dtype=np.float64)
+                try:
+                    mesh = shape_mesh(shape)
+                    xf = np.asarray(shape["xform"], dtype=np.float64).reshape(7)
+                except (ValueError, IndexError, TypeError, KeyError) as exc:
+                    raise ValueError(f"body {body.get('body', i)!r} shape {j}: {type(exc).__name__}: {exc}") from exc
                 scene.add_mesh_simple(f"{ROOT}/bodies/b{i}/s{j}", mesh.vertices, mesh.faces,
                                       color=colour, position=xf[:3], wxyz=xyzw_to_wxyz(xf[3:]))
             self.bodies.append(frame)
@@ -125,10 +145,6 @@ class ReplayTab:
             points, colours = labelled_points(ep.cloud[0], ep.cloud_label[0])
             self.cloud = scene.add_point_cloud(f"{ROOT}/cloud", points=points, colors=colours, point_size=0.004,
                                                position=TABLE_CENTRE)  # the cloud is in the table frame
-        self.episode = ep
-        self.frame.max = max(1, ep.num_steps - 1)
-        self.frame.value = 0
-        self.show_frame(0)
 
     def show_frame(self, t: int) -> None:
         """Pose every body (and the cloud) as recorded at step `t`."""

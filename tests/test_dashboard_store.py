@@ -15,7 +15,7 @@ from dashboard.app import Dashboard
 from dashboard.curves import CurveModel
 from dashboard.screenshots import free_port
 from dashboard.store_view import StoreView
-from dashboard_testing import StoreBuilder, build_demo_store, curve, key_of
+from dashboard_testing import StoreBuilder, build_demo_store, curve, demo_episode, key_of
 
 
 @contextmanager
@@ -145,6 +145,25 @@ def test_the_results_tab_reads_only_regular_report_files(tmp_path, monkeypatch):
     assert "notes.md\n\nNot shown: not a regular file." in body
     assert "report.md\n\nNot shown: not a regular file." in body
     assert "b.md\n\nCannot read this file: Permission denied." in body
+
+
+def test_an_episode_whose_bodies_make_no_mesh_is_one_line_in_the_replay_tab(tmp_path):
+    b = StoreBuilder(tmp_path)
+    bad = {"finger": ("size", []), "object": ("faces", [[0, 1, 99]])}
+    for name, (field, value) in bad.items():
+        ep = demo_episode(5)
+        next(body for body in ep.bodies if body["body"].startswith(name))["shapes"][0][field] = value
+        b.artifact(name, "evaluate", files={"task0": ep})
+    b.record.finish("complete")
+    with dashboard(tmp_path) as dash:
+        options = dash.replay.picker.dropdown.options
+        assert len(options) == len(bad)
+        for label in options:
+            dash.replay.picker.dropdown.value = label
+            dash.replay.load()
+            info = dash.replay.info.content.replace("\\", "")
+            assert info.startswith("Cannot show episode task0: body") and "\n" not in info
+            assert dash.replay.episode is None and dash.server.scene.get_handle_by_name("/replay") is None
 
 
 def test_a_bad_item_is_one_line_in_its_tab_and_the_others_still_refresh(tmp_path, caplog):
