@@ -10,6 +10,7 @@ that take the clustering as an input (the specialists; the newest per cluster).
 from __future__ import annotations
 
 import threading
+import zipfile
 from collections.abc import Callable
 
 import numpy as np
@@ -61,7 +62,7 @@ class ClustersTab:
             return
         try:
             labels, clouds, point_labels = self._read(key)
-        except (OSError, KeyError, ValueError) as exc:
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:  # store content is data
             self.info.content = f"Cannot read clustering `{key[:12]}`: {md.text(exc)}"
             return
         clusters = np.unique(labels)
@@ -89,14 +90,21 @@ class ClustersTab:
                              + md.table(["cluster", "tasks", "success"], rows))
 
     def _read(self, key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(assignment (N,), cloud (N, P, 3), label (N, P)); ValueError naming what is malformed."""
         manifest = self.view.manifest(key) or {}
         with np.load(self.view.object_dir(key) / "clusters.npz", allow_pickle=False) as z:
             labels = np.asarray(z["assignment"]).astype(np.int64)
+        if labels.ndim != 1:
+            raise ValueError(f"clusters.npz assignment has shape {labels.shape}, not (N,)")
         tasks_key = manifest.get("inputs", {}).get("samples")
         if not isinstance(tasks_key, str):
             raise ValueError("the clustering manifest has no 'samples' input")
         with np.load(self.view.object_dir(tasks_key) / "tasks.npz", allow_pickle=False) as z:
             clouds, point_labels = z["cloud"], z["label"]
+        if clouds.ndim != 3 or clouds.shape[1] == 0 or clouds.shape[2] != 3:
+            raise ValueError(f"tasks.npz cloud has shape {clouds.shape}, not (N, P, 3)")
+        if point_labels.shape != clouds.shape[:2]:
+            raise ValueError(f"tasks.npz label has shape {point_labels.shape}, not {clouds.shape[:2]} as its cloud")
         if len(clouds) != len(labels):
             raise ValueError(f"{len(labels)} cluster labels for {len(clouds)} tasks")
         return labels, clouds, point_labels

@@ -166,6 +166,31 @@ def test_an_episode_whose_bodies_make_no_mesh_is_one_line_in_the_replay_tab(tmp_
             assert dash.replay.episode is None and dash.server.scene.get_handle_by_name("/replay") is None
 
 
+def test_a_malformed_clustering_is_one_line_in_the_clusters_tab(tmp_path):
+    buf = io.BytesIO()
+    np.savez(buf, assignment=np.arange(2))
+    good_tasks = {"cloud": np.zeros((2, 8, 3)), "label": np.ones((2, 8))}
+    cases = {  # name: (clusters.npz, tasks.npz arrays, what the line says)
+        "truncated": (buf.getvalue()[:-30], good_tasks, "not a zip file"),
+        "2-D assignment": (np.zeros((2, 2)), good_tasks, "assignment has shape (2, 2), not (N,)"),
+        "2-D cloud": (np.arange(2), {"cloud": np.zeros((2, 3)), "label": np.ones((2, 3))},
+                      "cloud has shape (2, 3), not (N, P, 3)"),
+        "label mismatch": (np.arange(2), {"cloud": np.zeros((2, 8, 3)), "label": np.ones((2, 7))},
+                           "label has shape (2, 7), not (2, 8) as its cloud"),
+    }
+    for name, (assignment, arrays, _) in cases.items():
+        b = StoreBuilder(tmp_path / name)
+        tasks = b.artifact("tasks", "task_samples", files={"tasks.npz": lambda p, a=arrays: np.savez(p, **a)})
+        content = assignment if isinstance(assignment, bytes) else (
+            lambda p, a=assignment: np.savez(p, assignment=a))
+        key = b.artifact("clusters", "clustering", inputs={"samples": tasks}, files={"clusters.npz": content})
+        b.record.finish("complete")
+        with dashboard(tmp_path / name) as dash:
+            info = dash.clusters.info.content.replace("\\", "")
+        assert info.startswith(f"Cannot read clustering `{key[:12]}`:") and "\n" not in info, name
+        assert cases[name][2] in info, (name, info)
+
+
 def test_a_bad_item_is_one_line_in_its_tab_and_the_others_still_refresh(tmp_path, caplog):
     b = StoreBuilder(tmp_path)
     report = b.artifact("report", "report", files={"report.md": b"# R\n"})
