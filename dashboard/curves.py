@@ -18,7 +18,7 @@ import numpy as np
 
 from artifacts.metrics import read_metrics
 from dashboard.series import align, ema, minmax_indices
-from dashboard.store_view import NodeStatus, StoreView
+from dashboard.store_view import NodeStatus, StoreView, is_cache_key
 
 X_AXES = {"iteration": "iteration", "env steps": "env_steps", "wall time (s)": "wall_time"}
 """x-axis choices: label -> metrics field."""
@@ -97,7 +97,7 @@ class CurveModel:
         """Re-read every metrics file that changed since the last call; True if any did."""
         changed = False
         for node in self.nodes:
-            path = self.view.metrics_file(node.key) if node.key else None
+            path = self.view.metrics_file(node.key) if is_cache_key(node.key) else None  # else none is stored
             if path is None:
                 continue
             try:

@@ -8,7 +8,7 @@ from collections.abc import Callable
 import viser
 
 from dashboard import markdown as md
-from dashboard.store_view import RunInfo, StoreView
+from dashboard.store_view import RunInfo, StoreView, is_cache_key
 from dashboard.widgets import NONE, locked, set_options
 
 
@@ -90,6 +90,9 @@ class RunsTab:
         node = next((n for n in run.nodes if _node_name(n) == self.node_select.value), None) if run else None
         if node is None:
             self.manifest_md.content = ""
+            return
+        if node.key and not is_cache_key(node.key):
+            self.manifest_md.content = md.text(f"{node.key!r} is not a cache key (lower-case hex), so it has no manifest.")
             return
         manifest = self.view.manifest(node.key) if node.key else None
         if manifest is None:

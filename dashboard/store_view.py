@@ -91,7 +91,7 @@ class StoreView:
 
     def manifests(self) -> list[dict]:
         """Every published artifact's manifest, newest first."""
-        found = [m for m in (self.manifest(k) for k in self.store.keys() if _KEY.match(k)) if m]
+        found = [m for m in (self.manifest(k) for k in self.store.keys() if is_cache_key(k)) if m]
         found.sort(key=lambda m: str(m.get("finished", "")), reverse=True)
         return found
 
@@ -127,7 +127,7 @@ class StoreView:
         recorded = str(node.get("state", ""))
         reason = str(node.get("reason") or "")
         duration = node.get("duration_s")
-        valid = bool(_KEY.match(key))
+        valid = is_cache_key(key)
         manifest = self.manifest(key) if valid else None
         if valid and self.is_running(key):
             state, why = "running", reason or "lock held"
@@ -164,8 +164,13 @@ class StoreView:
         )
 
 
+def is_cache_key(key: str) -> bool:
+    """True for a key the store can hold (lower-case hex); a run record's key is store content."""
+    return bool(_KEY.match(key))
+
+
 def _check_key(key: str) -> None:
-    if not _KEY.match(key):
+    if not is_cache_key(key):
         raise ValueError(f"{key!r} is not a cache key (lower-case hex, 16-128 characters).")
 
 

@@ -191,6 +191,16 @@ def test_a_malformed_clustering_is_one_line_in_the_clusters_tab(tmp_path):
         assert cases[name][2] in info, (name, info)
 
 
+def test_a_node_whose_key_is_no_cache_key_has_no_manifest_in_the_runs_tab(tmp_path):
+    b = StoreBuilder(tmp_path)
+    b.record.set_node("specialist", label="specialist", stage="specialist", key="../../etc", state="failed")
+    b.record.finish("complete")
+    with dashboard(tmp_path) as dash:
+        assert dash.runs.manifest_md.content.replace("\\", "") == (
+            "'../../etc' is not a cache key (lower-case hex), so it has no manifest.")
+        assert "failed: 1" in dash.runs.header.content
+
+
 def test_a_bad_item_is_one_line_in_its_tab_and_the_others_still_refresh(tmp_path, caplog):
     b = StoreBuilder(tmp_path)
     report = b.artifact("report", "report", files={"report.md": b"# R\n"})
