@@ -7,6 +7,7 @@ records, metrics and locks. Store contents are data: JSON, npz without pickle, M
 from __future__ import annotations
 
 import json
+import math
 import re
 from datetime import datetime
 from dataclasses import dataclass, field
@@ -90,7 +91,7 @@ class StoreView:
 
     def manifests(self) -> list[dict]:
         """Every published artifact's manifest, newest first."""
-        found = [m for m in (self.manifest(k) for k in self.store.keys() if _KEY.match(k)) if m]
+        found = [m for m in (self.manifest(k) for k in self.store.keys() if is_cache_key(k)) if m]
         found.sort(key=lambda m: str(m.get("finished", "")), reverse=True)
         return found
 
@@ -126,7 +127,7 @@ class StoreView:
         recorded = str(node.get("state", ""))
         reason = str(node.get("reason") or "")
         duration = node.get("duration_s")
-        valid = bool(_KEY.match(key))
+        valid = is_cache_key(key)
         manifest = self.manifest(key) if valid else None
         if valid and self.is_running(key):
             state, why = "running", reason or "lock held"
@@ -158,14 +159,31 @@ class StoreView:
         return NodeStatus(
             label=label, stage=str(node.get("stage", "?")),
             partition=None if partition is None else str(partition), key=key, state=state,
-            why=why, duration_s=float(duration) if isinstance(duration, (int, float)) else None,
+            why=why, duration_s=_seconds(duration),
             started=started,
         )
 
 
+def is_cache_key(key: str) -> bool:
+    """True for a key the store can hold (lower-case hex); a run record's key is store content."""
+    return bool(_KEY.match(key))
+
+
 def _check_key(key: str) -> None:
-    if not _KEY.match(key):
+    if not is_cache_key(key):
         raise ValueError(f"{key!r} is not a cache key (lower-case hex, 16-128 characters).")
+
+
+def _seconds(value: object) -> float | None:
+    """A recorded duration as finite seconds, else None (not a number, NaN, or an int like 10**400
+    too large for a float): store content is data, the Runs tab shows "–" for it."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        seconds = float(value)
+    except OverflowError:
+        return None
+    return seconds if math.isfinite(seconds) else None
 
 
 def _read_json(path: Path) -> dict | None:

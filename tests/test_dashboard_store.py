@@ -1,11 +1,31 @@
-"""The dashboard's view of a store: node states from locks and manifests, live metrics curves."""
+"""The dashboard's view of a store: node states from locks and manifests, live metrics curves,
+and the tabs on hostile store content (one line naming the bad item, never a crash)."""
+
+import io
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 
 from artifacts.metrics import MetricsWriter
+from dashboard import markdown as md
+from dashboard.app import Dashboard
 from dashboard.curves import CurveModel
+from dashboard.screenshots import free_port
 from dashboard.store_view import StoreView
-from dashboard_testing import StoreBuilder, build_demo_store, curve, key_of
+from dashboard_testing import StoreBuilder, build_demo_store, curve, demo_episode, key_of
+
+
+@contextmanager
+def dashboard(root: Path) -> Iterator[Dashboard]:
+    """A Dashboard on `root`, built (its first refresh) but not polling; stopped on exit."""
+    dash = Dashboard(root, port=free_port(), environment_map=False)
+    try:
+        yield dash
+    finally:
+        dash.stop()
 
 
 def test_node_states_and_order(tmp_path):
@@ -86,3 +106,125 @@ def test_live_metrics_grow_while_the_stage_runs(tmp_path):
             f.write(b"\x06\x40\x00\x00")  # a torn record at the tail is skipped quietly
         model.refresh()
         assert len(model.series[0].records) == 30
+
+
+def test_a_duration_that_is_no_finite_float_is_unknown(tmp_path):
+    b = StoreBuilder(tmp_path)
+    for name, duration in (("huge", 10**400), ("nan", float("nan")), ("text", "1.5"), ("ok", 2)):
+        b.artifact(name, "specialist", label=name, publish=False, reason="x")
+        b.record.set_node(name, duration_s=duration)
+    b.record.finish("complete")
+    nodes = {n.label: n.duration_s for n in StoreView(tmp_path).runs()[0].nodes}
+    assert nodes == {"huge": None, "nan": None, "text": None, "ok": 2.0}
+
+
+def test_a_report_image_path_that_cannot_be_a_file_is_not_shown(tmp_path):
+    (tmp_path / "loop.png").symlink_to(tmp_path / "loop.png")
+    for url in ("a\x00.png", "loop.png"):
+        assert "not shown" in md.document(f"# R\n\n![x]({url})\n", tmp_path)
+
+
+def test_the_results_tab_reads_only_regular_report_files(tmp_path, monkeypatch):
+    b = StoreBuilder(tmp_path)
+    key = b.artifact("report", "report", files={"a.md": b"# Fine\n", "b.md": b"# Unreadable\n"})
+    (b.obj(key) / "notes.md").mkdir()
+    os.mkfifo(b.obj(key) / "report.md")  # opening it would block until a writer comes
+    original = Path.read_text
+
+    def read_text(self: Path, *args, **kwargs) -> str:  # root reads any file: deny one by hand
+        if self.name == "b.md":
+            raise PermissionError(13, "Permission denied")
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "read_text", read_text)
+    b.record.finish("complete")
+    with dashboard(tmp_path) as dash:
+        body = dash.results.body.content
+    body = body.replace("\\", "")
+    assert "a.md\n\n# Fine" in body
+    assert "notes.md\n\nNot shown: not a regular file." in body
+    assert "report.md\n\nNot shown: not a regular file." in body
+    assert "b.md\n\nCannot read this file: Permission denied." in body
+
+
+def test_an_episode_whose_bodies_make_no_mesh_is_one_line_in_the_replay_tab(tmp_path):
+    b = StoreBuilder(tmp_path)
+    bad = {"finger": ("size", []), "object": ("faces", [[0, 1, 99]])}
+    for name, (field, value) in bad.items():
+        ep = demo_episode(5)
+        next(body for body in ep.bodies if body["body"].startswith(name))["shapes"][0][field] = value
+        b.artifact(name, "evaluate", files={"task0": ep})
+    b.record.finish("complete")
+    with dashboard(tmp_path) as dash:
+        options = dash.replay.picker.dropdown.options
+        assert len(options) == len(bad)
+        for label in options:
+            dash.replay.picker.dropdown.value = label
+            dash.replay.load()
+            info = dash.replay.info.content.replace("\\", "")
+            assert info.startswith("Cannot show episode task0: body") and "\n" not in info
+            assert dash.replay.episode is None and dash.server.scene.get_handle_by_name("/replay") is None
+
+
+def test_a_malformed_clustering_is_one_line_in_the_clusters_tab(tmp_path):
+    buf = io.BytesIO()
+    np.savez(buf, assignment=np.arange(2))
+    good_tasks = {"cloud": np.zeros((2, 8, 3)), "label": np.ones((2, 8))}
+    cases = {  # name: (clusters.npz, tasks.npz arrays, what the line says)
+        "truncated": (buf.getvalue()[:-30], good_tasks, "not a zip file"),
+        "2-D assignment": (np.zeros((2, 2)), good_tasks, "assignment has shape (2, 2), not (N,)"),
+        "2-D cloud": (np.arange(2), {"cloud": np.zeros((2, 3)), "label": np.ones((2, 3))},
+                      "cloud has shape (2, 3), not (N, P, 3)"),
+        "label mismatch": (np.arange(2), {"cloud": np.zeros((2, 8, 3)), "label": np.ones((2, 7))},
+                           "label has shape (2, 7), not (2, 8) as its cloud"),
+    }
+    for name, (assignment, arrays, _) in cases.items():
+        b = StoreBuilder(tmp_path / name)
+        tasks = b.artifact("tasks", "task_samples", files={"tasks.npz": lambda p, a=arrays: np.savez(p, **a)})
+        content = assignment if isinstance(assignment, bytes) else (
+            lambda p, a=assignment: np.savez(p, assignment=a))
+        key = b.artifact("clusters", "clustering", inputs={"samples": tasks}, files={"clusters.npz": content})
+        b.record.finish("complete")
+        with dashboard(tmp_path / name) as dash:
+            info = dash.clusters.info.content.replace("\\", "")
+        assert info.startswith(f"Cannot read clustering `{key[:12]}`:") and "\n" not in info, name
+        assert cases[name][2] in info, (name, info)
+
+
+def test_a_node_whose_key_is_no_cache_key_has_no_manifest_in_the_runs_tab(tmp_path):
+    b = StoreBuilder(tmp_path)
+    b.record.set_node("specialist", label="specialist", stage="specialist", key="../../etc", state="failed")
+    b.record.finish("complete")
+    with dashboard(tmp_path) as dash:
+        assert dash.runs.manifest_md.content.replace("\\", "") == (
+            "'../../etc' is not a cache key (lower-case hex), so it has no manifest.")
+        assert "failed: 1" in dash.runs.header.content
+
+
+def test_a_bad_item_is_one_line_in_its_tab_and_the_others_still_refresh(tmp_path, caplog):
+    b = StoreBuilder(tmp_path)
+    report = b.artifact("report", "report", files={"report.md": b"# R\n"})
+    (b.obj(report) / "notes.md").mkdir()  # a directory named like a report file
+    tasks = b.artifact("tasks", "task_samples", files={
+        "tasks.npz": lambda p: np.savez(p, cloud=np.zeros((2, 8, 3)), label=np.ones((2, 8)))})
+    buf = io.BytesIO()
+    np.savez(buf, assignment=np.arange(2))
+    clusters = b.artifact("clusters", "clustering", inputs={"samples": tasks},
+                          files={"clusters.npz": buf.getvalue()[:-30]})  # a truncated zip
+    b.record.finish("complete")
+    with dashboard(tmp_path) as dash:
+        assert "notes.md" in dash.results.body.content
+        assert clusters[:12] in dash.clusters.info.content
+        assert "\n" not in dash.clusters.info.content.strip()
+        assert b.record.run_id in dash.runs.header.content.replace("\\", "")
+
+        def broken() -> None:  # a failure no tab foresees reaches the guard
+            raise RuntimeError("boom")
+
+        dash._tabs[4] = ("Results", broken) + dash._tabs[4][2:]
+        caplog.clear()
+        dash.refresh()
+        dash.refresh()  # a failure that persists is logged once, not every poll
+        assert dash.results.body.content.replace("\\", "") == (
+            f"Results tab: cannot show artifact {report[:12]}: RuntimeError: boom")
+        assert [(r.levelname, r.exc_info) for r in caplog.records] == [("WARNING", None)]
