@@ -108,7 +108,7 @@ class ReplayTab:
         try:
             ep = read_episode(self.view.object_dir(key), self.name.value)
         except EpisodeError as exc:
-            self.info.content = f"Cannot show this episode: {md.text(exc)}"
+            self.info.content = md.text(f"Cannot show episode {self.name.value}: {exc}")
             return
         try:
             self._build(ep)

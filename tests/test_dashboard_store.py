@@ -2,6 +2,7 @@
 and the tabs on hostile store content (one line naming the bad item, never a crash)."""
 
 import io
+import json
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -147,13 +148,20 @@ def test_the_results_tab_reads_only_regular_report_files(tmp_path, monkeypatch):
     assert "b.md\n\nCannot read this file: Permission denied." in body
 
 
+def _unchecked_episode(ep):
+    """Writes `ep` as write_episode would, without its checks: a store made by something else."""
+    arrays = dict(body_q=ep.body_q, success=ep.success, object_pos=ep.object_pos, goal=ep.goal,
+                  bodies=np.array(json.dumps(ep.bodies)), cloud=ep.cloud, cloud_label=ep.cloud_label)
+    return lambda path: np.savez_compressed(path, **arrays)
+
+
 def test_an_episode_whose_bodies_make_no_mesh_is_one_line_in_the_replay_tab(tmp_path):
     b = StoreBuilder(tmp_path)
     bad = {"finger": ("size", []), "object": ("faces", [[0, 1, 99]])}
     for name, (field, value) in bad.items():
         ep = demo_episode(5)
         next(body for body in ep.bodies if body["body"].startswith(name))["shapes"][0][field] = value
-        b.artifact(name, "evaluate", files={"task0": ep})
+        b.artifact(name, "evaluate", files={"episodes/task0.npz": _unchecked_episode(ep)})
     b.record.finish("complete")
     with dashboard(tmp_path) as dash:
         options = dash.replay.picker.dropdown.options
@@ -162,7 +170,7 @@ def test_an_episode_whose_bodies_make_no_mesh_is_one_line_in_the_replay_tab(tmp_
             dash.replay.picker.dropdown.value = label
             dash.replay.load()
             info = dash.replay.info.content.replace("\\", "")
-            assert info.startswith("Cannot show episode task0: body") and "\n" not in info
+            assert info.startswith("Cannot show episode task0: ") and "body '" in info and "\n" not in info
             assert dash.replay.episode is None and dash.server.scene.get_handle_by_name("/replay") is None
 
 

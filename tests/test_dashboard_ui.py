@@ -188,6 +188,6 @@ def test_corrupt_artifacts_are_reported_not_fatal(tmp_path):
         assert dash.clusters.info.content.startswith("Cannot read clustering")
         assert "assignment" in dash.clusters.info.content
         assert dash.replay.episode is None
-        assert "Cannot show this episode" in dash.replay.info.content
+        assert "Cannot show episode" in dash.replay.info.content
         assert "re-record it" in dash.replay.info.content
         assert len(dash.runs.runs[0].nodes) == 3
