@@ -211,6 +211,17 @@ def test_gc_keeps_the_staging_dir_of_a_running_stage(toy):
     assert train["state"] == "computed" and Store(toy.store).verify(train["key"]) == []
 
 
+def _gc_beside_a_late_run(store: Store, plan, label: str, key: str) -> list[str]:
+    """apply_gc(plan) while a run started after the plan lives (it holds its run lock) and names
+    `key` for node `label`; returns the keys gc kept as busy."""
+    late = RunRecord(store.runs_dir, "late")
+    late.set_node(label, key=key)
+    try:
+        return apply_gc(store, plan)
+    finally:
+        late.finish("complete")
+
+
 def test_gc_keeps_what_a_run_started_after_its_plan_names(toy):
     """A run that starts between gc's plan and its deletions and names a key the plan would delete
     (its record names a node's key before the hit opens it): gc keeps that key, deletes the rest."""
@@ -220,12 +231,7 @@ def test_gc_keeps_what_a_run_started_after_its_plan_names(toy):
     plan = plan_gc(store, keep_last=1)
     used = node_keys(toy.other, toy.store)["power[0]"]
     assert used in plan.delete_keys and len(plan.delete_keys) > 1
-    late = RunRecord(store.runs_dir, "late")   # live: it holds its run lock
-    late.set_node("power[0]", key=used)
-    try:
-        assert apply_gc(store, plan) == [used]
-    finally:
-        late.finish("complete")
+    assert _gc_beside_a_late_run(store, plan, "power[0]", used) == [used]
     assert [k for k in plan.delete_keys if store.has(k)] == [used] and store.verify(used) == []
 
 
@@ -238,12 +244,7 @@ def test_gc_keeps_the_scratch_of_a_key_a_run_started_after_its_plan_names(toy):
     (store.scratch_dir(pending) / "ckpt_000010.pt").write_bytes(b"resume state")
     plan = plan_gc(store, keep_last=1)
     assert pending in plan.delete_scratch
-    late = RunRecord(store.runs_dir, "late")   # live: it holds its run lock
-    late.set_node("train", key=pending)
-    try:
-        assert apply_gc(store, plan) == [pending]
-    finally:
-        late.finish("complete")
+    assert _gc_beside_a_late_run(store, plan, "train", pending) == [pending]
     assert (store.scratch_dir(pending) / "ckpt_000010.pt").read_bytes() == b"resume state"
 
 
