@@ -35,7 +35,8 @@ def labelled_points(cloud: np.ndarray, label: np.ndarray) -> tuple[np.ndarray, n
 
 
 def shape_mesh(shape: dict) -> trimesh.Trimesh:
-    """A shape of `describe_bodies` as a mesh in its own frame (docs/design.md, shape sizes)."""
+    """A shape of `describe_bodies` as a mesh in its own frame (docs/design.md, shape sizes); its size,
+    vertices and faces are as `read_episode` checked them."""
     kind, size = shape["type"], [float(s) for s in shape.get("size", [])]
     if kind == "capsule":
         return trimesh.creation.capsule(height=2.0 * size[1], radius=size[0], count=[12, 12])
@@ -43,11 +44,8 @@ def shape_mesh(shape: dict) -> trimesh.Trimesh:
         return trimesh.creation.box(extents=[2.0 * s for s in size[:3]])
     if kind == "sphere":
         return trimesh.creation.icosphere(subdivisions=2, radius=size[0])
-    vertices = np.asarray(shape["vertices"], dtype=np.float32).reshape(-1, 3)
-    faces = np.asarray(shape["faces"], dtype=np.int64).reshape(-1, 3)
-    if faces.size and not 0 <= faces.min() <= faces.max() < len(vertices):
-        raise ValueError(f"mesh faces index past its {len(vertices)} vertices")
-    return trimesh.Trimesh(vertices, faces, process=False)
+    return trimesh.Trimesh(np.asarray(shape["vertices"], dtype=np.float32),
+                           np.asarray(shape["faces"], dtype=np.int64), process=False)
 
 
 def xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
