@@ -245,26 +245,27 @@ class Store:
         store cannot be written."""
         self._check_layout()
         try:
-            for name in SUBDIRS:
-                (self.root / name).mkdir(parents=True, exist_ok=True)
-            for name in SUBDIRS:
-                probe = self.root / name / f".write-probe.{os.getpid()}"
-                probe.touch()
-                probe.unlink()
+            self.root.mkdir(parents=True, exist_ok=True)
+            self._probe_writes(SUBDIRS)
             if not (self.root / MARKER).is_file():
                 write_json_durable(self.root / MARKER, {"format": 1})
         except OSError as e:
             raise ReadOnlyStoreError(f"store {self.root} cannot be written ({e.strerror}: {e.filename})") from None
 
+    def _probe_writes(self, subdirs: Iterable[str]) -> None:
+        """Make each of the root's `subdirs` and create and remove a file in it: OSError naming the
+        path where the store cannot be written."""
+        for name in subdirs:
+            (self.root / name).mkdir(exist_ok=True)
+            probe = self.root / name / f".write-probe.{os.getpid()}"
+            probe.touch()
+            probe.unlink()
+
     def write_problem(self) -> str | None:
         """Why the store cannot be written (the OS's reason, e.g. `Read-only file system`), probed
         where deleting writes (locks/, tmp/, objects/); None when it can."""
         try:
-            for name in ("locks", "tmp", "objects"):
-                (self.root / name).mkdir(exist_ok=True)
-                probe = self.root / name / f".write-probe.{os.getpid()}"
-                probe.touch()
-                probe.unlink()
+            self._probe_writes(("locks", "tmp", "objects"))
         except OSError as e:
             return e.strerror
         return None
