@@ -138,13 +138,9 @@ def manifest_problems(manifest: Any, key: str) -> list[str]:
     return []
 
 
-def text_problems(obj_dir: Path, manifest: dict) -> list[str]:
-    """[] when the object dir's manifest file holds exactly `manifest_text(manifest)`: an edit that
-    parses to the same JSON (spacing, escapes, number spelling) is still an edit."""
-    try:
-        text = (obj_dir / MANIFEST).read_text()
-    except (OSError, ValueError):
-        return [f"{MANIFEST} does not read"]
+def text_problems(text: str, manifest: dict) -> list[str]:
+    """[] when `text`, the manifest file `manifest` was parsed from, is exactly `manifest_text(manifest)`:
+    an edit that parses to the same JSON (spacing, escapes, number spelling) is still an edit."""
     return [] if text == manifest_text(manifest) else [f"{MANIFEST} was edited: its text is not the text publish wrote"]
 
 
@@ -189,12 +185,19 @@ def write_json_durable(path: Path, obj: Any) -> None:
         raise OSError(e.errno, e.strerror, e.filename or str(path)) from None
 
 
+def read_manifest_text(obj_dir: Path) -> tuple[dict | None, str]:
+    """The parsed manifest of an object dir (None when it is absent or not complete) and the text it
+    was parsed from, read once for `text_problems`."""
+    try:
+        text = (obj_dir / MANIFEST).read_text()
+        m = json.loads(text)
+    except (FileNotFoundError, NotADirectoryError, ValueError):  # ValueError: not JSON, not UTF-8
+        return None, ""
+    if not isinstance(m, dict) or m.get("status") != "complete":
+        return None, text
+    return m, text
+
+
 def read_manifest(obj_dir: Path) -> dict | None:
     """The parsed manifest of an object dir, or None when it is absent or not complete."""
-    try:
-        m = json.loads((obj_dir / MANIFEST).read_text())
-    except (FileNotFoundError, NotADirectoryError, ValueError):  # ValueError: not JSON, not UTF-8
-        return None
-    if not isinstance(m, dict) or m.get("status") != "complete":
-        return None
-    return m
+    return read_manifest_text(obj_dir)[0]

@@ -31,7 +31,8 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 from artifacts.manifest import (MANIFEST, SUMMARY, format_problems, hash_files, manifest_digest, manifest_problems,
-                                manifest_text, payload_files, read_manifest, sha256_file, text_problems,
+                                manifest_text, payload_files, read_manifest, read_manifest_text, sha256_file,
+                                text_problems,
                                 write_json_durable)
 
 ENV_VAR = "DEXFORGE_STORE"
@@ -283,10 +284,10 @@ class Store:
 
     def manifest(self, key: str) -> dict:
         """The artifact's manifest; CorruptArtifactError when it is malformed or was edited."""
-        m = read_manifest(self.object_dir(key))
+        m, text = read_manifest_text(self.object_dir(key))
         if m is None:
             raise StoreError(f"no complete artifact {key} in store {self.root}")
-        problems = manifest_problems(m, key) or text_problems(self.object_dir(key), m)
+        problems = manifest_problems(m, key) or text_problems(text, m)
         if problems:
             raise CorruptArtifactError(key, problems)
         return m
@@ -329,12 +330,12 @@ class Store:
         """Problems found checking an object's manifest (well-formed, hashing to its key) and every
         file against the manifest's checksums ([] = sound)."""
         d = self.object_dir(key)
-        m = read_manifest(d)
+        m, text = read_manifest_text(d)
         if m is None:
             return [f"{MANIFEST} missing or incomplete"]
         if problems := format_problems(m):
             return problems
-        problems = manifest_problems(m, key) or text_problems(d, m)
+        problems = manifest_problems(m, key) or text_problems(text, m)
         files = m["files"]
         for rel, digest in sorted(files.items()):
             p = d / rel
